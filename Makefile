@@ -1,0 +1,42 @@
+# One-command setup, main job and tests. `make repro` and `make test` accept qiBullet's
+# mesh EULA on your behalf (QIBULLET_ACCEPT_LICENSE=1); read it first: see README, "qiBullet meshes".
+PYTHON ?= python3.11
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements.lock pyproject.toml | cksum | cut -d' ' -f1)
+PYTEST_ARGS ?=
+
+.PHONY: setup venv meshes repro test bench profile clean-venv
+
+setup: venv meshes
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt requirements.lock pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip==25.3
+	$(PY) -m pip install --quiet -r requirements.txt -c requirements.lock
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	rm -f $(VENV)/.installed-*
+	touch $@
+
+meshes: venv
+	QIBULLET_ACCEPT_LICENSE=1 $(PY) -m pepperlift.meshes install
+
+# Stage commands call `python`: put the venv first on PATH so they run inside it.
+repro: setup
+	PATH="$(abspath $(VENV))/bin:$$PATH" dvc repro
+
+# pytest exits 5 when it collects no test: treat that as a failure too.
+test: setup
+	$(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "pytest collected no tests" >&2; exit 1; fi; exit $$rc
+
+bench: setup
+	$(PY) benchmarks/sim_bench.py
+
+profile: venv
+	$(PY) stages/profile.py $(P)
+
+clean-venv:
+	rm -rf $(VENV)

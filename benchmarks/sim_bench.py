@@ -1,0 +1,86 @@
+"""Benchmark the simulator: physics step, render at three resolutions, one RL-sized action.
+
+Run: `make bench` (or `.venv/bin/python benchmarks/sim_bench.py [--repeats N]`).
+Prints a table and writes metrics/benchmark_sim.json. Target: one action + 160x120 render <= 40 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "stages"))
+
+from common import load_params  # noqa: E402
+from pepperlift.io import write_json  # noqa: E402
+from pepperlift.scene import GrabLiftScene  # noqa: E402
+
+RESOLUTIONS = ((320, 240), (160, 120), (80, 60))
+TARGET_ACTION_MS = 40.0
+
+
+def timed_ms(function, repeats: int) -> dict:
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        samples.append((time.perf_counter() - start) * 1000)
+    samples.sort()
+    return {"p50_ms": round(statistics.median(samples), 3),
+            "p95_ms": round(samples[min(len(samples) - 1, int(0.95 * len(samples)))], 3),
+            "mean_ms": round(statistics.fmean(samples), 3), "n": repeats}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--repeats", type=int, default=100)
+    parser.add_argument("--out", type=Path, default=ROOT / "metrics" / "benchmark_sim.json")
+    args = parser.parse_args()
+    params = load_params()
+    rng = np.random.default_rng(params.seed)
+    with GrabLiftScene(params.scene, params.camera, params.arm, params.grasp) as scene:
+        scene.reset(rng)
+        commands = rng.uniform(-1, 1, size=(args.repeats * 4, 4))
+        moves = iter(commands)
+
+        def physics_step():
+            scene.sim.step(1)
+
+        scene.arm.drive(scene.arm.command_to_angles(commands[0]))
+        results = {"physics_step": timed_ms(physics_step, args.repeats * 5)}
+        for width, height in RESOLUTIONS:
+            results[f"render_{width}x{height}"] = timed_ms(lambda: scene.render(width, height), args.repeats)
+        results["action"] = timed_ms(lambda: scene.act(next(moves)), args.repeats)
+        for width, height in RESOLUTIONS[:2]:
+            results[f"action_plus_render_{width}x{height}"] = timed_ms(
+                lambda: (scene.act(next(moves)), scene.render(width, height)), args.repeats)
+        steps = scene.steps_per_action
+    report = {
+        "command": "python benchmarks/sim_bench.py --repeats %d" % args.repeats,
+        "profile": params.profile,
+        "physics_hz": params.scene.physics_hz,
+        "steps_per_action": steps,
+        "arm_only_collisions": params.scene.arm_only_collisions,
+        "target_action_plus_render_160x120_ms": TARGET_ACTION_MS,
+        "meets_target": results["action_plus_render_160x120"]["p50_ms"] <= TARGET_ACTION_MS,
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "timings": results,
+    }
+    write_json(args.out, report)
+    print(f"{'what':32s} {'p50 ms':>9s} {'p95 ms':>9s}")
+    for name, figures in results.items():
+        print(f"{name:32s} {figures['p50_ms']:9.2f} {figures['p95_ms']:9.2f}")
+    print(f"{steps} physics steps per action; target action + 160x120 render <= {TARGET_ACTION_MS} ms: "
+          f"{'met' if report['meets_target'] else 'NOT met'}; wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

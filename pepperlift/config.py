@@ -1,0 +1,188 @@
+"""Typed, validated configuration for every stage.
+
+``params.yaml`` is parsed by the stage scripts and handed to :func:`parse_params`;
+library code receives the resulting frozen models and never reads files itself.
+Validation is strict: unknown keys, wrong types (including YAML 1.1 strings such
+as ``1e-3``) and out-of-range values fail with a message naming the key.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+PROFILES = ("smoke", "default", "paper")
+
+
+class ConfigError(ValueError):
+    """Params failed validation; the message names each offending key."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class CubeConfig(_Strict):
+    """One cube on the table: nominal (x, y) of its centre in the world frame and RGBA colour."""
+
+    name: str = Field(min_length=1, pattern=r"^[a-z][a-z0-9_]*$")
+    xy: tuple[float, float]
+    rgba: tuple[float, float, float, float]
+
+    @model_validator(mode="after")
+    def _colour_range(self) -> CubeConfig:
+        if not all(0.0 <= c <= 1.0 for c in self.rgba):
+            raise ValueError(f"rgba: components must lie in [0, 1], got {list(self.rgba)}")
+        return self
+
+
+class SceneConfig(_Strict):
+    """Physics and object layout of the grab-and-lift scene."""
+
+    physics_hz: int = Field(ge=60, le=1000)
+    solver_iterations: int = Field(ge=1, le=500)
+    table_xy: tuple[float, float]
+    cubes: tuple[CubeConfig, ...] = Field(min_length=1, max_length=4)
+    cube_jitter_xy: float = Field(ge=0.0, le=0.05, description="uniform +- jitter of each cube's x and y (m)")
+    cube_jitter_yaw: float = Field(ge=0.0, le=math.pi, description="uniform +- jitter of each cube's yaw (rad)")
+    head_pitch: float = Field(ge=-0.70, le=0.63)
+    head_yaw: float = Field(ge=-2.08, le=2.08)
+    settle_steps: int = Field(ge=0, le=5000)
+    arm_only_collisions: bool = Field(description="disable collisions of Pepper's links other than the right arm")
+
+    @model_validator(mode="after")
+    def _unique_cubes(self) -> SceneConfig:
+        names = [cube.name for cube in self.cubes]
+        if len(set(names)) != len(names):
+            raise ValueError(f"cubes: names must be unique, got {names}")
+        return self
+
+
+class CameraConfig(_Strict):
+    """Pepper's bottom (mouth) camera as the dataset sees it."""
+
+    width: int = Field(ge=16, le=1280)
+    height: int = Field(ge=12, le=960)
+
+
+#: The four controlled right-arm joints, in action order, with qiBullet 1.4.6's URDF limits.
+ARM_JOINTS = ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")
+ARM_LIMITS = {
+    "RShoulderPitch": (-2.08567, 2.08567),
+    "RElbowRoll": (0.00872665, 1.56207),
+    "RHand": (0.02, 0.98),
+    "RShoulderRoll": (-1.56207, -0.00872665),
+}
+
+
+class ArmConfig(_Strict):
+    """How normalised [-1, 1] commands move the four right-arm joints.
+
+    Command -1 maps to ``ranges[joint][0]`` and +1 to ``ranges[joint][1]``; each
+    range must lie within the joint's limits (RHand: hand opening, 0.02 closed).
+    """
+
+    ranges: dict[Literal["RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll"], tuple[float, float]]
+    home: dict[Literal["RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll"], float]
+
+    joint_speed: float = Field(gt=0.0, le=10.0, description="constant speed of the three arm joints (rad/s)")
+    hand_speed: float = Field(gt=0.0, le=13.0, description="constant speed of RHand's finger joints (rad/s)")
+    action_duration: float = Field(gt=0.0, le=2.0, description="simulated seconds one action lasts (s)")
+    elbow_yaw: float = Field(ge=-2.08, le=2.08, description="fixed RElbowYaw (rad)")
+    wrist_yaw: float = Field(ge=-1.82, le=1.82, description="fixed RWristYaw (rad)")
+    hand_friction: float = Field(gt=0.0, le=5.0, description="lateral friction of the right hand's links")
+
+    @model_validator(mode="after")
+    def _within_limits(self) -> ArmConfig:
+        for field in ("ranges", "home"):
+            values = getattr(self, field)
+            if set(values) != set(ARM_JOINTS):
+                raise ValueError(f"{field}: needs exactly the joints {list(ARM_JOINTS)}, got {sorted(values)}")
+        for joint, (low, high) in self.ranges.items():
+            lim_low, lim_high = ARM_LIMITS[joint]
+            if not lim_low <= low < high <= lim_high:
+                raise ValueError(f"ranges.{joint}: [{low}, {high}] must be increasing within [{lim_low}, {lim_high}]")
+        for joint, angle in self.home.items():
+            lim_low, lim_high = ARM_LIMITS[joint]
+            if not lim_low <= angle <= lim_high:
+                raise ValueError(f"home.{joint}: {angle} is outside the joint limits [{lim_low}, {lim_high}]")
+        return self
+
+    def steps_per_action(self, physics_hz: int) -> int:
+        return max(1, round(self.action_duration * physics_hz))
+
+
+class GraspConfig(_Strict):
+    """The ground-truth success predicate (physical grasp, no attachment)."""
+
+    lift_height: float = Field(gt=0.0, le=0.5, description="cube bottom above the table top (m)")
+    min_hand_contacts: int = Field(ge=1, le=64, description="contact points between cube and right hand")
+    min_hand_links: int = Field(ge=1, le=16, description="distinct right-hand links touching the cube")
+
+
+class DemoConfig(_Strict):
+    """The scripted grab-and-lift: joint targets (rad) for each phase, run for ``phase_steps``."""
+
+    cube: str
+    open_hand: float = Field(ge=0.02, le=0.98)
+    closed_hand: float = Field(ge=0.02, le=0.98)
+    pre_grasp_pitch: float = Field(ge=-2.08, le=2.08)
+    grasp_pitch: float = Field(ge=-2.08, le=2.08)
+    lift_pitch: float = Field(ge=-2.08, le=2.08)
+    shoulder_roll: float = Field(ge=-1.56207, le=-0.00872665)
+    elbow_roll: float = Field(ge=0.00872665, le=1.56207)
+    miss_roll_offset: float = Field(ge=-1.0, le=1.0, description="shoulder-roll offset of the deliberate miss (rad)")
+    phase_steps: int = Field(ge=1, le=5000)
+    frames_per_phase: int = Field(ge=1, le=16)
+    trials: int = Field(ge=1, le=1000, description="seeded repeats measuring the script's success rate")
+
+
+class Params(_Strict):
+    """Everything in params.yaml."""
+
+    profile: Literal["smoke", "default", "paper"]
+    seed: int = Field(ge=0, le=2**31 - 1)
+    scene: SceneConfig
+    camera: CameraConfig
+    arm: ArmConfig
+    grasp: GraspConfig
+    demo: DemoConfig
+
+    @model_validator(mode="after")
+    def _demo_cube_exists(self) -> Params:
+        names = [cube.name for cube in self.scene.cubes]
+        if self.demo.cube not in names:
+            raise ValueError(f"demo.cube: {self.demo.cube!r} is not one of scene.cubes {names}")
+        return self
+
+
+def _describe(error: ValidationError, source: str) -> str:
+    """One line per problem: ``source: dotted.key: message (got value)``.
+
+    Cross-field validators name their sub-key by starting the message with ``key: ``.
+    """
+    lines = []
+    for item in error.errors():
+        parts = [str(part) for part in item["loc"]]
+        message = item["msg"].removeprefix("Value error, ")
+        if item["type"] == "value_error" and ": " in message and " " not in message.split(": ", 1)[0]:
+            sub_key, message = message.split(": ", 1)
+            parts.append(sub_key)
+        value = item.get("input")
+        got = "" if item["type"] in ("missing", "value_error") or isinstance(value, dict) else f" (got {value!r})"
+        lines.append(f"{source}: {'.'.join(parts) or '(top level)'}: {message}{got}")
+    return "\n".join(lines)
+
+
+def parse_params(raw: Any, source: str = "params.yaml") -> Params:
+    """Validate a parsed params mapping; raise ConfigError naming every bad key."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(raw).__name__}")
+    try:
+        # JSON mode: arrays may fill tuples, but no string is ever coerced to a number.
+        return Params.model_validate_json(json.dumps(raw, default=str))
+    except ValidationError as error:
+        raise ConfigError(_describe(error, source)) from None

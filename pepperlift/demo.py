@@ -1,0 +1,80 @@
+"""Scripted grab-and-lift, and the filmstrip that shows it with the ground-truth flag per frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from pepperlift.config import ARM_LIMITS, DemoConfig
+from pepperlift.scene import GrabLiftScene
+from pepperlift.task import WorldState, is_success
+
+
+@dataclass(frozen=True)
+class DemoFrame:
+    phase: str
+    image: np.ndarray
+    state: WorldState
+    success: bool
+
+
+#: Horizontal distance (m) from Pepper's right shoulder to a cube at the grasp position:
+#: a cube displaced sideways by dy is reached by turning the shoulder roll by dy / radius.
+SHOULDER_TO_CUBE_RADIUS = 0.375
+
+
+def demo_phases(demo: DemoConfig, cube_dy: float = 0.0, miss: bool = False) -> list[tuple[str, list[float]]]:
+    """Joint targets (RShoulderPitch, RElbowRoll, RHand, RShoulderRoll) of each scripted phase.
+
+    ``cube_dy`` is the cube's sideways offset from its nominal position; the shoulder
+    roll aims at it. The deliberate miss adds ``miss_roll_offset`` so the hand
+    closes beside the cube instead of around it.
+    """
+    roll = demo.shoulder_roll + cube_dy / SHOULDER_TO_CUBE_RADIUS + (demo.miss_roll_offset if miss else 0.0)
+    roll = float(np.clip(roll, ARM_LIMITS["RShoulderRoll"][0], ARM_LIMITS["RShoulderRoll"][1]))
+    return [
+        ("open", [demo.pre_grasp_pitch, demo.elbow_roll, demo.open_hand, roll]),
+        ("descend", [demo.grasp_pitch, demo.elbow_roll, demo.open_hand, roll]),
+        ("close", [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, roll]),
+        ("lift", [demo.lift_pitch, demo.elbow_roll, demo.closed_hand, roll]),
+        ("hold", [demo.lift_pitch, demo.elbow_roll, demo.closed_hand, roll]),
+    ]
+
+
+def run_grab_and_lift(scene: GrabLiftScene, demo: DemoConfig, rng: np.random.Generator,
+                      miss: bool = False) -> list[DemoFrame]:
+    """Reset the scene from ``rng``, play the script, and record frames with their ground truth."""
+    scene.reset(rng)
+    frames = [_frame(scene, "start")]
+    cube = next(c for c in frames[0].state.cubes if c.name == demo.cube)
+    nominal = next(c for c in scene.config.cubes if c.name == demo.cube)
+    cube_dy = cube.position[1] - nominal.xy[1]
+    chunk = max(1, demo.phase_steps // demo.frames_per_phase)
+    for phase, angles in demo_phases(demo, cube_dy, miss):
+        for _ in range(demo.frames_per_phase):
+            scene.move(angles, chunk)
+            frames.append(_frame(scene, phase))
+    return frames
+
+
+def _frame(scene: GrabLiftScene, phase: str) -> DemoFrame:
+    state = scene.state()
+    return DemoFrame(phase, scene.render(), state, is_success(state, scene.grasp))
+
+
+def filmstrip(frames: list[DemoFrame], columns: int = 6, caption_height: int = 18) -> Image.Image:
+    """A grid of the frames, each captioned with its phase and ground-truth flag."""
+    height, width = frames[0].image.shape[:2]
+    rows = -(-len(frames) // columns)
+    sheet = Image.new("RGB", (columns * width, rows * (height + caption_height)), "white")
+    draw = ImageDraw.Draw(sheet)
+    for index, frame in enumerate(frames):
+        x, y = (index % columns) * width, (index // columns) * (height + caption_height)
+        sheet.paste(Image.fromarray(frame.image), (x, y))
+        label = f"{index:02d} {frame.phase}  GT success: {'YES' if frame.success else 'no'}"
+        draw.rectangle([x, y + height, x + width - 1, y + height + caption_height - 1],
+                       fill=(40, 160, 60) if frame.success else (60, 60, 60))
+        draw.text((x + 4, y + height + 3), label, fill="white")
+    return sheet

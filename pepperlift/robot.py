@@ -1,0 +1,62 @@
+"""Pepper's right arm: normalised commands, joint targets at constant speed, the mouth camera."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pepperlift.config import ARM_JOINTS, ArmConfig
+from pepperlift.sim import PinholeCamera, Simulator
+
+#: Pepper's bottom ("mouth") camera and its field of view as qiBullet defines it.
+BOTTOM_CAMERA_LINK = "CameraBottom_optical_frame"
+BOTTOM_CAMERA_FOV_DEG = (56.3, 43.7)
+#: Links of the right hand that can hold a cube.
+HAND_LINK_PREFIXES = ("RFinger", "RThumb", "r_gripper", "r_wrist")
+#: Links that keep their collisions when ``arm_only_collisions`` is on.
+ARM_LINK_PREFIXES = HAND_LINK_PREFIXES + ("RShoulder", "RBicep", "RElbow", "RForeArm")
+
+
+class PepperArm:
+    """qiBullet's Pepper with the four controlled right-arm joints."""
+
+    def __init__(self, sim: Simulator, config: ArmConfig, head_pitch: float, head_yaw: float,
+                 arm_only_collisions: bool) -> None:
+        self.sim = sim
+        self.config = config
+        sim.spawn_pepper("pepper")
+        links = sim.link_indices("pepper")
+        self.hand_links = frozenset(i for n, i in links.items() if n.startswith(HAND_LINK_PREFIXES))
+        sim.set_friction("pepper", sorted(self.hand_links), config.hand_friction)
+        if arm_only_collisions:
+            sim.disable_collisions("pepper", [i for n, i in links.items() if n.startswith(ARM_LINK_PREFIXES)])
+        self.camera: PinholeCamera = sim.pepper_camera(BOTTOM_CAMERA_LINK, *BOTTOM_CAMERA_FOV_DEG)
+        self.low = np.array([config.ranges[j][0] for j in ARM_JOINTS])
+        self.high = np.array([config.ranges[j][1] for j in ARM_JOINTS])
+        self.speeds = [config.hand_speed if j == "RHand" else config.joint_speed for j in ARM_JOINTS]
+        self._fixed = {"HeadPitch": head_pitch, "HeadYaw": head_yaw,
+                       "RElbowYaw": config.elbow_yaw, "RWristYaw": config.wrist_yaw}
+
+    def home(self) -> None:
+        """Teleport the arm to its home pose and hold head, elbow yaw and wrist yaw fixed."""
+        names = list(ARM_JOINTS) + list(self._fixed)
+        angles = [self.config.home[j] for j in ARM_JOINTS] + list(self._fixed.values())
+        self.sim.pepper_teleport(names, angles)
+
+    def command_to_angles(self, command) -> np.ndarray:
+        """Map a command in [-1, 1]^4 (clipped) to target angles within the configured ranges."""
+        command = np.clip(np.asarray(command, dtype=float), -1.0, 1.0)
+        return self.low + (command + 1.0) * 0.5 * (self.high - self.low)
+
+    def angles_to_command(self, angles) -> np.ndarray:
+        return 2.0 * (np.asarray(angles, dtype=float) - self.low) / (self.high - self.low) - 1.0
+
+    def drive(self, angles) -> None:
+        """Set joint targets; the joints rotate towards them at ``joint_speed`` as the sim steps."""
+        self.sim.pepper_drive(ARM_JOINTS, angles, self.speeds)
+
+    def teleport(self, angles) -> None:
+        self.sim.pepper_teleport(ARM_JOINTS, angles)
+
+    def angles(self) -> np.ndarray:
+        """Current angles of the four joints (RHand as its opening)."""
+        return self.sim.pepper_angles(ARM_JOINTS)

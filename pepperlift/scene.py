@@ -1,0 +1,73 @@
+"""The grab-and-lift scene: simulator + Pepper's right arm + task, composed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pepperlift.config import ArmConfig, CameraConfig, GraspConfig, SceneConfig
+from pepperlift.robot import PepperArm
+from pepperlift.sim import Simulator
+from pepperlift.task import GrabLiftTask, WorldState, is_success
+
+
+class GrabLiftScene:
+    """The simulated world. ``reset(rng)`` builds a fresh one, so nothing from an earlier
+    episode (contact caches, motor settings) can leak into the next: the same seed always
+    gives the same episode, whatever ran before (PyBullet's restoreState does not ensure this).
+    """
+
+    def __init__(self, scene: SceneConfig, camera: CameraConfig, arm: ArmConfig, grasp: GraspConfig) -> None:
+        self.config, self.camera_config, self.arm_config, self.grasp = scene, camera, arm, grasp
+        self.steps_per_action = arm.steps_per_action(scene.physics_hz)
+        self.sim: Simulator | None = None
+        self._build(np.random.default_rng(0))
+
+    def _build(self, rng: np.random.Generator) -> None:
+        self.close()
+        self.sim = Simulator(self.config.physics_hz, self.config.solver_iterations)
+        try:
+            self.arm = PepperArm(self.sim, self.arm_config, self.config.head_pitch, self.config.head_yaw,
+                                 self.config.arm_only_collisions)
+            self.task = GrabLiftTask(self.sim, self.config)
+            self.arm.home()
+            self.task.reset(rng)
+            self.sim.step(self.config.settle_steps)
+        except BaseException:
+            self.close()
+            raise
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """A fresh world: arm at home, cubes placed from ``rng``, settled for ``settle_steps``."""
+        self._build(rng)
+
+    def act(self, command) -> None:
+        """One RL action: set targets from a [-1, 1]^4 command, then simulate ``action_duration``."""
+        self.arm.drive(self.arm.command_to_angles(command))
+        self.sim.step(self.steps_per_action)
+
+    def move(self, angles, steps: int) -> None:
+        """Drive the arm towards joint ``angles`` for ``steps`` physics steps (scripted motions)."""
+        self.arm.drive(angles)
+        self.sim.step(steps)
+
+    def render(self, width: int | None = None, height: int | None = None) -> np.ndarray:
+        """The mouth camera's RGB frame of the current state (camera config size by default)."""
+        return self.sim.render(self.arm.camera, width or self.camera_config.width,
+                               height or self.camera_config.height)
+
+    def state(self) -> WorldState:
+        return self.task.state(self.arm.hand_links)
+
+    def is_success(self) -> bool:
+        return is_success(self.state(), self.grasp)
+
+    def close(self) -> None:
+        if self.sim is not None:
+            self.sim.close()
+            self.sim = None
+
+    def __enter__(self) -> GrabLiftScene:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,194 @@
+"""The only module that talks to PyBullet and qiBullet.
+
+Bodies are addressed by name. Camera frames are rendered synchronously at the
+current simulation state with one pinned renderer (TinyRenderer), so the same
+state always gives the same bytes; qiBullet's background frame-extraction
+threads are never started.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet
+
+from pepperlift.meshes import require_installed
+
+ASSETS = Path(__file__).resolve().parent / "assets"
+RENDERER = pybullet.ER_TINY_RENDERER
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A revolute joint of a body: PyBullet index, limits (rad), speed (rad/s) and effort limits."""
+
+    name: str
+    index: int
+    lower: float
+    upper: float
+    max_velocity: float
+    max_force: float
+
+
+@dataclass(frozen=True)
+class PinholeCamera:
+    """A camera rigidly attached to a link: optical axis = link x, image up = link z."""
+
+    body: str
+    link: int
+    hfov_deg: float
+    vfov_deg: float
+    near: float = 0.01
+    far: float = 100.0
+
+
+class Simulator:
+    """A DIRECT-mode qiBullet/PyBullet world stepped manually."""
+
+    def __init__(self, physics_hz: int, solver_iterations: int) -> None:
+        from qibullet import SimulationManager
+
+        self._manager = SimulationManager()
+        self.client = self._manager.launchSimulation(gui=False, use_shared_memory=False, auto_step=False)
+        self.timestep = 1.0 / physics_hz
+        pybullet.setPhysicsEngineParameter(
+            fixedTimeStep=self.timestep,
+            numSolverIterations=solver_iterations,
+            deterministicOverlappingPairs=1,
+            physicsClientId=self.client,
+        )
+        self._bodies: dict[str, int] = {}
+        self._pepper = None
+
+    # bodies -----------------------------------------------------------------
+    def spawn_pepper(self, name: str = "pepper") -> None:
+        """Spawn qiBullet's Pepper (meshes must be installed); the floor is the task's own URDF."""
+        require_installed()  # qiBullet would otherwise wipe ~/.qibullet and wait on stdin
+        self._pepper = self._manager.spawnPepper(self.client, spawn_ground_plane=False)
+        self._bodies[name] = self._pepper.getRobotModel()
+
+    def load_urdf(self, name: str, filename: str, position, yaw: float = 0.0, fixed: bool = False) -> None:
+        """Load one of the project's URDFs (from pepperlift/assets) under ``name``."""
+        if name in self._bodies:
+            raise ValueError(f"a body named {name!r} already exists")
+        self._bodies[name] = pybullet.loadURDF(
+            str(ASSETS / filename),
+            list(position),
+            pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
+            useFixedBase=fixed,
+            physicsClientId=self.client,
+        )
+
+    def body(self, name: str) -> int:
+        try:
+            return self._bodies[name]
+        except KeyError:
+            raise KeyError(f"no body named {name!r}; known: {sorted(self._bodies)}") from None
+
+    def set_color(self, name: str, rgba) -> None:
+        pybullet.changeVisualShape(self.body(name), -1, rgbaColor=list(rgba), physicsClientId=self.client)
+
+    def set_pose(self, name: str, position, yaw: float) -> None:
+        pybullet.resetBasePositionAndOrientation(
+            self.body(name), list(position), pybullet.getQuaternionFromEuler([0.0, 0.0, yaw]),
+            physicsClientId=self.client,
+        )
+        pybullet.resetBaseVelocity(self.body(name), [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World position (m) and quaternion (x, y, z, w) of a body's base."""
+        pos, quat = pybullet.getBasePositionAndOrientation(self.body(name), physicsClientId=self.client)
+        return np.asarray(pos), np.asarray(quat)
+
+    def aabb(self, name: str, link: int = -1) -> tuple[np.ndarray, np.ndarray]:
+        low, high = pybullet.getAABB(self.body(name), link, physicsClientId=self.client)
+        return np.asarray(low), np.asarray(high)
+
+    def set_friction(self, name: str, links, lateral: float) -> None:
+        for link in links:
+            pybullet.changeDynamics(self.body(name), link, lateralFriction=lateral, physicsClientId=self.client)
+
+    # Pepper's joints (through qiBullet, which mimics the fingers from RHand) -------
+    def pepper_joint(self, name: str) -> Joint:
+        joint = self._pepper.joint_dict[name]
+        return Joint(name, joint.getIndex(), joint.getLowerLimit(), joint.getUpperLimit(),
+                     joint.getMaxVelocity(), joint.getMaxEffort())
+
+    def pepper_angles(self, names) -> np.ndarray:
+        """Joint angles (rad); for RHand/LHand the opening in [0, 1], as qiBullet reports it."""
+        return np.asarray(self._pepper.getAnglesPosition(list(names)), dtype=float)
+
+    def pepper_drive(self, names, targets, speeds) -> None:
+        """Position-control Pepper joints towards ``targets`` at constant ``speeds`` (rad/s)."""
+        fractions = [min(1.0, float(s) / self.pepper_joint(n).max_velocity) for n, s in zip(names, speeds)]
+        self._pepper.setAngles(list(names), [float(t) for t in targets], fractions)
+
+    def pepper_teleport(self, names, targets) -> None:
+        """Set Pepper joints instantly (fingers mimicked for RHand) and hold them there."""
+        body = self.body("pepper")
+        for name, target in zip(names, targets):
+            if name in ("RHand", "LHand"):
+                fingers, values = self._pepper._mimicHand(name, float(target))
+            else:
+                fingers, values = [name], [float(target)]
+            for finger, value in zip(fingers, values):
+                index = self._pepper.joint_dict[finger].getIndex()
+                pybullet.resetJointState(body, index, value, 0.0, physicsClientId=self.client)
+        self._pepper.setAngles(list(names), [float(t) for t in targets], [1.0] * len(names))
+
+    def link_indices(self, name: str) -> dict[str, int]:
+        """Link name -> index for a body (a link's index equals its parent joint's)."""
+        body = self.body(name)
+        out = {}
+        for index in range(pybullet.getNumJoints(body, physicsClientId=self.client)):
+            info = pybullet.getJointInfo(body, index, physicsClientId=self.client)
+            out[info[12].decode()] = index
+        return out
+
+    def disable_collisions(self, body_name: str, keep_links) -> None:
+        """Make every link of a body except ``keep_links`` (and the base) collide with nothing."""
+        body = self.body(body_name)
+        keep = set(keep_links)
+        for index in range(pybullet.getNumJoints(body, physicsClientId=self.client)):
+            if index not in keep:
+                pybullet.setCollisionFilterGroupMask(body, index, 0, 0, physicsClientId=self.client)
+
+    def contacts(self, body_a: str, body_b: str) -> list[tuple[int, int]]:
+        """(link of a, link of b) for each contact point between two bodies."""
+        points = pybullet.getContactPoints(self.body(body_a), self.body(body_b), physicsClientId=self.client)
+        return [(point[3], point[4]) for point in points]
+
+    # time and images ----------------------------------------------------------
+    def step(self, steps: int = 1) -> None:
+        for _ in range(steps):
+            pybullet.stepSimulation(physicsClientId=self.client)
+
+    def pepper_camera(self, link_name: str, hfov_deg: float, vfov_deg: float) -> PinholeCamera:
+        link = self._pepper.link_dict[link_name]
+        return PinholeCamera("pepper", link.getParentIndex(), hfov_deg, vfov_deg)
+
+    def render(self, camera: PinholeCamera, width: int, height: int) -> np.ndarray:
+        """RGB uint8 image (height, width, 3) of the current state, rendered now."""
+        state = pybullet.getLinkState(
+            self.body(camera.body), camera.link, computeForwardKinematics=True, physicsClientId=self.client
+        )
+        position, quaternion = state[4], state[5]
+        rotation = np.array(pybullet.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+        forward, up = rotation[:, 0], rotation[:, 2]
+        view = pybullet.computeViewMatrix(position, list(np.asarray(position) + forward), list(up))
+        half_w = math.tan(math.radians(camera.hfov_deg) / 2) * camera.near
+        half_h = math.tan(math.radians(camera.vfov_deg) / 2) * camera.near
+        projection = pybullet.computeProjectionMatrix(-half_w, half_w, -half_h, half_h, camera.near, camera.far)
+        _, _, rgba, _, _ = pybullet.getCameraImage(
+            width, height, view, projection, renderer=RENDERER,
+            flags=pybullet.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+
+    def close(self) -> None:
+        if self.client is not None:
+            pybullet.disconnect(physicsClientId=self.client)
+            self.client = None

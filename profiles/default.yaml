@@ -1,0 +1,55 @@
+# The default profile: what `dvc repro` runs (the complete pipeline in <= 2 h on 2 cores).
+# params.yaml is generated from this file (+ an override profile) by `python stages/profile.py NAME`.
+profile: default
+seed: 2021
+
+scene:
+  physics_hz: 240          # PyBullet fixed time step = 1/240 s
+  solver_iterations: 50
+  table_xy: [0.5, 0.0]     # table centre; its top is 0.70 m above the floor
+  cubes:                   # nominal cube centres (world x, y in m; Pepper at the origin facing +x)
+    - {name: red, xy: [0.33, -0.17], rgba: [0.85, 0.1, 0.1, 1.0]}
+    - {name: blue, xy: [0.42, 0.06], rgba: [0.1, 0.3, 0.85, 1.0]}
+  cube_jitter_xy: 0.01     # +- m, uniform, per episode
+  cube_jitter_yaw: 0.2     # +- rad, uniform, per episode
+  head_pitch: 0.0          # rad; the mouth camera looks ~40 deg down at this pitch
+  head_yaw: -0.15          # rad; turned slightly towards the right hand
+  settle_steps: 120
+  arm_only_collisions: true
+
+camera:                    # Pepper's bottom (mouth) camera, K_QVGA
+  width: 320
+  height: 240
+
+arm:
+  ranges:                  # command -1 -> first value, +1 -> second (rad; RHand: opening, 0.02 = closed)
+    RShoulderPitch: [-0.2, 1.2]
+    RElbowRoll: [0.00872665, 1.2]
+    RHand: [0.02, 0.98]
+    RShoulderRoll: [-0.8, -0.00872665]
+  home: {RShoulderPitch: 0.3, RElbowRoll: 0.00872665, RHand: 0.98, RShoulderRoll: -0.00872665}
+  joint_speed: 1.0         # rad/s, constant (capped by each joint's own limit)
+  hand_speed: 6.0          # rad/s of the finger joints that RHand drives
+  action_duration: 0.1     # simulated seconds per action
+  elbow_yaw: 0.0
+  wrist_yaw: 0.0
+  hand_friction: 1.5
+
+grasp:                     # ground-truth success = a cube held by the right hand and lifted
+  lift_height: 0.05        # cube bottom at least this far above the table top (m)
+  min_hand_contacts: 4
+  min_hand_links: 2
+
+demo:                      # scripted grab-and-lift (python -m pepperlift.demo / stage grasp_demo)
+  cube: red
+  open_hand: 0.98
+  closed_hand: 0.02
+  pre_grasp_pitch: 0.3
+  grasp_pitch: 0.5
+  lift_pitch: 0.1
+  shoulder_roll: -0.00872665
+  elbow_roll: 0.00872665
+  miss_roll_offset: -0.35
+  phase_steps: 240
+  frames_per_phase: 2
+  trials: 10               # seeded repeats (seed, seed+1, ...) for the success rate in metrics

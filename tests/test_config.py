@@ -1,0 +1,88 @@
+"""params validation: every bad value fails naming its key, before any side effect."""
+
+from __future__ import annotations
+
+import copy
+import shutil
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from conftest import ROOT
+from pepperlift.config import ConfigError, parse_params
+from pepperlift.profiles import deep_merge, render_profile
+
+
+def broken(raw: dict, path: str, value) -> dict:
+    """A copy of ``raw`` with the dotted ``path`` set to ``value`` (or removed if value is KeyError)."""
+    data = copy.deepcopy(raw)
+    *parents, leaf = path.split(".")
+    node = data
+    for part in parents:
+        node = node[int(part)] if isinstance(node, list) else node[part]
+    if value is KeyError:
+        del node[leaf]
+    else:
+        node[leaf] = value
+    return data
+
+
+@pytest.mark.parametrize("profile", ["smoke", "default", "paper"])
+def test_every_profile_is_valid(profile):
+    params = parse_params(yaml.safe_load(render_profile(profile, ROOT / "profiles")))
+    assert params.profile == profile
+
+
+def test_committed_params_yaml_is_a_generated_profile():
+    text = (ROOT / "params.yaml").read_text()
+    assert any(text == render_profile(name, ROOT / "profiles") for name in ("smoke", "default", "paper")), (
+        "params.yaml is out of date with profiles/; run `python stages/profile.py default`")
+
+
+@pytest.mark.parametrize("path, value, key", [
+    ("seed", "7", "seed"),                                  # wrong type (string)
+    ("seed", -1, "seed"),                                   # negative
+    ("demo.trials", 0, "demo.trials"),                      # zero count
+    ("scene.physics_hz", 240.5, "scene.physics_hz"),        # float for int
+    ("profile", "fast", "profile"),                         # unknown profile name
+    ("scene.cube_jitter_xy", "1e-3", "scene.cube_jitter_xy"),  # YAML 1.1 reads 1e-3 as a string
+    ("scene.cube_jiter_xy", 0.01, "scene.cube_jiter_xy"),   # typo key
+    ("grasp", KeyError, "grasp"),                           # missing section
+    ("scene.cubes.0.rgba", [1, 0, 0], "scene.cubes.0.rgba"),  # wrong length
+    ("arm.ranges.RHand", [0.5, 0.2], "arm.ranges.RHand"),                # decreasing range
+    ("arm.home.RShoulderRoll", 0.5, "arm.home.RShoulderRoll"),                 # outside the joint limit
+    ("demo.cube", "green", "demo.cube"),                    # names no cube
+])
+def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
+    with pytest.raises(ConfigError) as error:
+        parse_params(broken(default_raw, path, value))
+    assert f"params.yaml: {key}" in str(error.value)
+
+
+def test_yaml_11_float_string_really_is_a_string():
+    assert yaml.safe_load("x: 1e-3")["x"] == "1e-3"
+
+
+def test_deep_merge_overrides_leaves_and_keeps_siblings():
+    base = {"a": {"b": 1, "c": [1, 2]}, "d": 0}
+    assert deep_merge(base, {"a": {"c": [3]}}) == {"a": {"b": 1, "c": [3]}, "d": 0}
+    assert base == {"a": {"b": 1, "c": [1, 2]}, "d": 0}
+
+
+def test_unknown_profile_is_rejected():
+    with pytest.raises(ConfigError, match="unknown profile 'fast'"):
+        render_profile("fast", ROOT / "profiles")
+
+
+def test_stage_with_bad_params_exits_nonzero_before_writing(tmp_path, default_raw):
+    """A stage run on bad params names the key and leaves no output behind."""
+    for name in ("stages", "pepperlift"):
+        shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(broken(default_raw, "demo.trials", -3)))
+    result = subprocess.run([sys.executable, "stages/grasp_demo.py"], cwd=tmp_path, capture_output=True,
+                            text=True, stdin=subprocess.DEVNULL, timeout=120)
+    assert result.returncode == 2
+    assert "demo.trials" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "reports").exists() and not (tmp_path / "metrics").exists()

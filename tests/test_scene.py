@@ -1,0 +1,119 @@
+"""The scene: camera frames, determinism, arm control, the grasp and the ground-truth predicate."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from pepperlift.config import ARM_JOINTS
+from pepperlift.demo import filmstrip, run_grab_and_lift
+from pepperlift.io import png_bytes
+from pepperlift.scene import GrabLiftScene
+from pepperlift.task import CubeState, WorldState, is_success
+
+
+def fresh_scene(params) -> GrabLiftScene:
+    return GrabLiftScene(params.scene, params.camera, params.arm, params.grasp)
+
+
+def test_scene_loads_with_both_cubes_on_the_table(scene):
+    scene.reset(np.random.default_rng(0))
+    state = scene.state()
+    assert [c.name for c in state.cubes] == ["red", "blue"]
+    for cube in state.cubes:
+        assert cube.touches_table and cube.hand_contacts == 0
+        assert abs(cube.bottom_z - state.table_top_z) < 0.005
+    assert not is_success(state, scene.grasp)
+
+
+def test_camera_frame_shape_dtype_and_content(scene):
+    scene.reset(np.random.default_rng(0))
+    frame = scene.render()
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    red = (frame[:, :, 0] > 150) & (frame[:, :, 1] < 60) & (frame[:, :, 2] < 60)
+    blue = (frame[:, :, 2] > 150) & (frame[:, :, 0] < 60)
+    assert red.sum() > 200 and blue.sum() > 200, "both cubes must be visible from the mouth camera"
+    assert scene.render(80, 60).shape == (60, 80, 3)
+
+
+def test_same_seed_same_bytes_different_seed_different(smoke_params):
+    with fresh_scene(smoke_params) as one, fresh_scene(smoke_params) as two:
+        frames = []
+        for world, seed in ((one, 5), (two, 5), (one, 6)):
+            world.reset(np.random.default_rng(seed))
+            world.act([0.3, -0.2, 0.5, 0.1])
+            frames.append(png_bytes(world.render()))
+    assert frames[0] == frames[1]
+    assert frames[0] != frames[2]
+
+
+def test_reset_restores_the_same_world_after_an_episode(scene):
+    scene.reset(np.random.default_rng(3))
+    before = png_bytes(scene.render())
+    for _ in range(5):
+        scene.act([1.0, 0.5, -1.0, -0.5])
+    scene.reset(np.random.default_rng(3))
+    assert png_bytes(scene.render()) == before
+
+
+def test_cube_stays_put_when_untouched(scene):
+    scene.reset(np.random.default_rng(1))
+    start = scene.state()
+    scene.sim.step(480)  # 2 s with the arm at home
+    end = scene.state()
+    for a, b in zip(start.cubes, end.cubes):
+        assert np.linalg.norm(np.subtract(a.position, b.position)) < 1e-3
+        assert b.touches_table
+
+
+def test_commands_map_to_range_ends_and_joints_move_at_constant_speed(scene):
+    arm = scene.arm
+    assert np.allclose(arm.command_to_angles([-1] * 4), arm.low)
+    assert np.allclose(arm.command_to_angles([1] * 4), arm.high)
+    assert np.allclose(arm.command_to_angles([5, -5, 5, -5]), arm.command_to_angles([1, -1, 1, -1]))
+    assert np.allclose(arm.angles_to_command(arm.command_to_angles([0.2, -0.4, 0.6, 0.0])), [0.2, -0.4, 0.6, 0.0])
+    scene.reset(np.random.default_rng(0))
+    pitch = ARM_JOINTS.index("RShoulderPitch")
+    start = arm.angles()[pitch]
+    target = arm.angles()
+    target[pitch] = start - 1.0  # raise the arm by 1 rad, away from the table
+    hz, speed = scene.config.physics_hz, arm.config.joint_speed
+    arm.drive(target)
+    scene.sim.step(hz // 4)
+    quarter = start - arm.angles()[pitch]
+    scene.sim.step(hz // 4)
+    half = start - arm.angles()[pitch]
+    assert quarter == pytest.approx(speed * 0.25, rel=0.1)
+    assert half == pytest.approx(speed * 0.5, rel=0.1)
+
+
+def test_scripted_grab_and_lift_satisfies_the_predicate(scene, smoke_params):
+    frames = run_grab_and_lift(scene, smoke_params.demo, np.random.default_rng(smoke_params.seed))
+    assert not frames[0].success
+    assert frames[-1].success and frames[-2].success
+    cube = next(c for c in frames[-1].state.cubes if c.name == smoke_params.demo.cube)
+    assert cube.bottom_z - frames[-1].state.table_top_z >= smoke_params.grasp.lift_height
+    assert not cube.touches_table and cube.hand_links >= 2
+    sheet = filmstrip(frames)
+    assert sheet.size[0] == 6 * 320
+
+
+def test_deliberate_miss_does_not_satisfy_the_predicate(scene, smoke_params):
+    frames = run_grab_and_lift(scene, smoke_params.demo, np.random.default_rng(smoke_params.seed), miss=True)
+    assert not any(frame.success for frame in frames)
+    cube = next(c for c in frames[-1].state.cubes if c.name == smoke_params.demo.cube)
+    assert cube.touches_table
+
+
+def test_predicate_needs_both_hold_and_lift(smoke_params):
+    grasp = smoke_params.grasp
+    held_high = CubeState("red", (0.3, -0.2, 0.80), 0.78, 10, 5, False)
+    state = lambda cube: WorldState(0.70, (cube,))  # noqa: E731
+    assert is_success(state(held_high), grasp)
+    assert not is_success(state(dataclasses.replace(held_high, bottom_z=0.72)), grasp)  # held, not lifted
+    assert not is_success(state(dataclasses.replace(held_high, hand_contacts=0, hand_links=0)), grasp)
+    assert not is_success(state(dataclasses.replace(held_high, hand_links=1)), grasp)  # one link only
+    assert not is_success(state(dataclasses.replace(held_high, touches_table=True)), grasp)
+    assert WorldState.from_dict(state(held_high).to_dict()) == state(held_high)
