@@ -31,6 +31,37 @@ stages:
       - metrics/grasp_demo.json:
           cache: false
 
+  capture:
+    cmd: python stages/capture.py
+    deps:
+      - stages/capture.py
+      - stages/common.py
+      - pepperlift/capture.py
+      - pepperlift/config.py
+      - pepperlift/sim.py
+      - pepperlift/meshes.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/scene.py
+      - pepperlift/demo.py
+      - pepperlift/io.py
+      - pepperlift/assets
+    params:
+      - seed
+      - scene
+      - camera
+      - arm
+      - grasp
+      - demo
+      - capture
+    outs:
+      - data/capture
+      - reports/capture_contact_sheet_session_00.png:
+          cache: false
+    metrics:
+      - metrics/capture.json:
+          cache: false
+
 # Written by benchmark scripts (not stages): `make bench`.
 metrics:
   - metrics/benchmark_sim.json

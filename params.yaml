@@ -17,7 +17,7 @@ scene:
   cube_jitter_yaw: 0.2
   head_pitch: 0.0
   head_yaw: -0.15
-  settle_steps: 120
+  settle_steps: 24
   arm_only_collisions: true
 camera: {width: 320, height: 240}
 arm:
@@ -36,4 +36,24 @@ arm:
 grasp: {lift_height: 0.05, min_hand_contacts: 4, min_hand_links: 2}
 demo: {cube: red, open_hand: 0.98, closed_hand: 0.02, pre_grasp_pitch: 0.3, grasp_pitch: 0.5,
   lift_pitch: 0.1, shoulder_roll: -0.00872665, elbow_roll: 0.00872665, miss_roll_offset: -0.35,
-  phase_steps: 240, frames_per_phase: 2, trials: 10}
+  phase_steps: 120, frames_per_phase: 2, trials: 10}
+capture:
+  sessions: 10
+  success_per_session: 200
+  failure_per_session: 440
+  workers: 2
+  session_offset: {RShoulderPitch: 0.15, RElbowRoll: 0.15, RShoulderRoll: 0.15}
+  hold_ranges:
+    RShoulderPitch: [-0.25, 0.3]
+    RElbowRoll: [0.3, 1.0]
+    RShoulderRoll: [-0.6, -0.15]
+  hold_frames_per_grasp: 40
+  hold_move_steps: 24
+  hard_frames_per_grasp: 4
+  random_frames_per_episode: 20
+  near_cube_fraction: 0.3
+  moved_cube_fraction: 0.25
+  max_penetration: 0.004
+  visible_pixels: 150
+  max_episodes: 2000
+  sheet_samples: 48

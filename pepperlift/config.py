@@ -140,6 +140,46 @@ class DemoConfig(_Strict):
     trials: int = Field(ge=1, le=1000, description="seeded repeats measuring the script's success rate")
 
 
+_POSE_JOINT = Literal["RShoulderPitch", "RElbowRoll", "RShoulderRoll"]
+
+
+class CaptureConfig(_Strict):
+    """The labelled dataset: sessions of success / non-success mouth-camera images.
+
+    Labels come only from the ground-truth predicate on each frame's simulator state.
+    """
+
+    sessions: int = Field(ge=1, le=100)
+    success_per_session: int = Field(ge=1, le=100_000)
+    failure_per_session: int = Field(ge=1, le=100_000)
+    workers: int = Field(ge=1, le=16, description="parallel processes, one session each")
+    session_offset: dict[_POSE_JOINT, float] = Field(
+        description="max |offset| (rad) of each session's arm working space, drawn per session")
+    hold_ranges: dict[_POSE_JOINT, tuple[float, float]] = Field(
+        description="joint ranges (rad) of the poses visited while holding a cube")
+    hold_frames_per_grasp: int = Field(ge=1, le=1000)
+    hold_move_steps: int = Field(ge=1, le=2000, description="physics steps between two hold frames")
+    hard_frames_per_grasp: int = Field(ge=0, le=50, description="approach and drop frames kept per grasp")
+    random_frames_per_episode: int = Field(ge=1, le=1000)
+    near_cube_fraction: float = Field(ge=0.0, le=1.0, description="random poses aimed next to a cube")
+    moved_cube_fraction: float = Field(ge=0.0, le=1.0, description="random episodes with cubes moved or fallen")
+    max_penetration: float = Field(ge=0.0, le=0.02, description="deepest hand/object overlap accepted (m)")
+    visible_pixels: int = Field(ge=0, le=100_000, description="pixels of the held cube a success frame must show")
+    max_episodes: int = Field(ge=1, le=1_000_000, description="give up on a session after this many episodes")
+    sheet_samples: int = Field(ge=2, le=400, description="thumbnails on each session's contact sheet")
+
+    @model_validator(mode="after")
+    def _ranges(self) -> CaptureConfig:
+        joints = {"RShoulderPitch", "RElbowRoll", "RShoulderRoll"}
+        for field in ("session_offset", "hold_ranges"):
+            if set(getattr(self, field)) != joints:
+                raise ValueError(f"{field}: needs exactly the joints {sorted(joints)}")
+        for joint, (low, high) in self.hold_ranges.items():
+            if not ARM_LIMITS[joint][0] <= low < high <= ARM_LIMITS[joint][1]:
+                raise ValueError(f"hold_ranges.{joint}: [{low}, {high}] must be increasing within {ARM_LIMITS[joint]}")
+        return self
+
+
 class Params(_Strict):
     """Everything in params.yaml."""
 
@@ -150,6 +190,7 @@ class Params(_Strict):
     arm: ArmConfig
     grasp: GraspConfig
     demo: DemoConfig
+    capture: CaptureConfig
 
     @model_validator(mode="after")
     def _demo_cube_exists(self) -> Params:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,19 +44,27 @@ def demo_phases(demo: DemoConfig, cube_dy: float = 0.0, miss: bool = False) -> l
     ]
 
 
+def grab_and_lift(scene: GrabLiftScene, demo: DemoConfig, miss: bool = False) -> Iterator[str]:
+    """Play the script from the scene's current state; yield the phase after each chunk of steps.
+
+    Each phase is split into ``demo.frames_per_phase`` chunks, so a caller can look at (or
+    render) the scene between chunks.
+    """
+    cube = next(c for c in scene.state().cubes if c.name == demo.cube)
+    nominal = next(c for c in scene.config.cubes if c.name == demo.cube)
+    chunk = max(1, demo.phase_steps // demo.frames_per_phase)
+    for phase, angles in demo_phases(demo, cube.position[1] - nominal.xy[1], miss):
+        for _ in range(demo.frames_per_phase):
+            scene.move(angles, chunk)
+            yield phase
+
+
 def run_grab_and_lift(scene: GrabLiftScene, demo: DemoConfig, rng: np.random.Generator,
                       miss: bool = False) -> list[DemoFrame]:
     """Reset the scene from ``rng``, play the script, and record frames with their ground truth."""
     scene.reset(rng)
     frames = [_frame(scene, "start")]
-    cube = next(c for c in frames[0].state.cubes if c.name == demo.cube)
-    nominal = next(c for c in scene.config.cubes if c.name == demo.cube)
-    cube_dy = cube.position[1] - nominal.xy[1]
-    chunk = max(1, demo.phase_steps // demo.frames_per_phase)
-    for phase, angles in demo_phases(demo, cube_dy, miss):
-        for _ in range(demo.frames_per_phase):
-            scene.move(angles, chunk)
-            frames.append(_frame(scene, phase))
+    frames += [_frame(scene, phase) for phase in grab_and_lift(scene, demo, miss)]
     return frames
 
 

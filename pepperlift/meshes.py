@@ -28,6 +28,7 @@ ACCEPT_ENV = "QIBULLET_ACCEPT_LICENSE"
 INTERPRETER_ENV = "QIBULLET_INSTALLER_PYTHON"
 SUPPORTED_MINORS = (5, 6, 7, 8, 9)
 URDFS = ("pepper.urdf", "nao.urdf", "romeo.urdf")
+_VERIFIED: set[Path] = set()
 
 _RUN_INSTALLER = """
 import sys
@@ -92,8 +93,13 @@ def is_installed() -> bool:
 
 
 def require_installed() -> Path:
-    """Return the resources folder, or raise MeshesError telling how to install."""
+    """Return the resources folder, or raise MeshesError telling how to install.
+
+    A folder found complete is remembered for the rest of the process.
+    """
     folder = resources_dir()
+    if folder in _VERIFIED:
+        return folder
     if not folder.is_dir():
         raise MeshesError(
             f"qiBullet's Pepper meshes are not installed (no {folder}). Run `make setup` "
@@ -106,6 +112,7 @@ def require_installed() -> Path:
             f"qiBullet's resources in {folder} are incomplete ({len(missing)} files missing, "
             f"e.g. {missing[0]}). Run `{ACCEPT_ENV}=1 python -m pepperlift.meshes install`."
         )
+    _VERIFIED.add(folder)
     return folder
 
 

@@ -170,8 +170,8 @@ class Simulator:
         link = self._pepper.link_dict[link_name]
         return PinholeCamera("pepper", link.getParentIndex(), hfov_deg, vfov_deg)
 
-    def render(self, camera: PinholeCamera, width: int, height: int) -> np.ndarray:
-        """RGB uint8 image (height, width, 3) of the current state, rendered now."""
+    def _camera_matrices(self, camera: PinholeCamera) -> tuple[list[float], list[float]]:
+        """PyBullet view and projection matrices (column-major) of a camera at the current state."""
         state = pybullet.getLinkState(
             self.body(camera.body), camera.link, computeForwardKinematics=True, physicsClientId=self.client
         )
@@ -182,11 +182,31 @@ class Simulator:
         half_w = math.tan(math.radians(camera.hfov_deg) / 2) * camera.near
         half_h = math.tan(math.radians(camera.vfov_deg) / 2) * camera.near
         projection = pybullet.computeProjectionMatrix(-half_w, half_w, -half_h, half_h, camera.near, camera.far)
-        _, _, rgba, _, _ = pybullet.getCameraImage(
-            width, height, view, projection, renderer=RENDERER,
-            flags=pybullet.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client,
+        return view, projection
+
+    def render(self, camera: PinholeCamera, width: int, height: int) -> np.ndarray:
+        """RGB uint8 image (height, width, 3) of the current state, rendered now."""
+        return self.render_with_mask(camera, width, height)[0]
+
+    def render_with_mask(self, camera: PinholeCamera, width: int, height: int) -> tuple[np.ndarray, dict[str, int]]:
+        """RGB image and the number of pixels each named body covers (same pixels as :meth:`render`)."""
+        view, projection = self._camera_matrices(camera)
+        _, _, rgba, _, segmentation = pybullet.getCameraImage(
+            width, height, view, projection, renderer=RENDERER, physicsClientId=self.client,
         )
-        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy()
+        ids, counts = np.unique(np.asarray(segmentation), return_counts=True)
+        by_id = dict(zip(ids.tolist(), counts.tolist()))
+        pixels = {name: int(by_id.get(body, 0)) for name, body in self._bodies.items()}
+        return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[:, :, :3].copy(), pixels
+
+    def detect_collisions(self) -> None:
+        """Refresh contact points for the current configuration without advancing time."""
+        pybullet.performCollisionDetection(physicsClientId=self.client)
+
+    def deepest_penetration(self, body_a: str, body_b: str) -> float:
+        """Largest overlap (m, >= 0) among the current contact points of two bodies."""
+        points = pybullet.getContactPoints(self.body(body_a), self.body(body_b), physicsClientId=self.client)
+        return max([0.0] + [-point[8] for point in points])
 
     def close(self) -> None:
         if self.client is not None:

@@ -14,7 +14,7 @@ scene:
   cube_jitter_yaw: 0.2     # +- rad, uniform, per episode
   head_pitch: 0.0          # rad; the mouth camera looks ~40 deg down at this pitch
   head_yaw: -0.15          # rad; turned slightly towards the right hand
-  settle_steps: 120
+  settle_steps: 24         # physics steps after each reset (cubes come to rest)
   arm_only_collisions: true
 
 camera:                    # Pepper's bottom (mouth) camera, K_QVGA
@@ -50,6 +50,27 @@ demo:                      # scripted grab-and-lift (python -m pepperlift.demo /
   shoulder_roll: -0.00872665
   elbow_roll: 0.00872665
   miss_roll_offset: -0.35
-  phase_steps: 240
+  phase_steps: 120
   frames_per_phase: 2
   trials: 10               # seeded repeats (seed, seed+1, ...) for the success rate in metrics
+
+capture:                   # the labelled dataset (stage capture -> data/capture)
+  sessions: 10
+  success_per_session: 200
+  failure_per_session: 440
+  workers: 2               # one process per session at a time
+  session_offset: {RShoulderPitch: 0.15, RElbowRoll: 0.15, RShoulderRoll: 0.15}
+  hold_ranges:             # poses visited while holding a cube (before the session offset)
+    RShoulderPitch: [-0.25, 0.3]
+    RElbowRoll: [0.3, 1.0]
+    RShoulderRoll: [-0.6, -0.15]
+  hold_frames_per_grasp: 40
+  hold_move_steps: 24
+  hard_frames_per_grasp: 4 # frames while approaching, closing on, and dropping the cube
+  random_frames_per_episode: 20
+  near_cube_fraction: 0.3
+  moved_cube_fraction: 0.25
+  max_penetration: 0.004
+  visible_pixels: 150       # of the held cube in a success frame (at 320x240)
+  max_episodes: 2000
+  sheet_samples: 48

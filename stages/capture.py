@@ -1,0 +1,65 @@
+"""Stage capture: sessions of labelled mouth-camera images -> data/capture, metrics/capture.json.
+
+One process per session (capture.workers at a time). The whole dataset is assembled in a
+temporary folder and renamed to data/capture only when every session is complete.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from common import ROOT, exit_cleanly_on_sigterm, load_params
+from pepperlift.capture import SHEET_NAME, capture_session
+from pepperlift.io import write_json
+
+OUT = ROOT / "data" / "capture"
+
+
+def _run(job):
+    params, session, staging = job
+    return capture_session(params, session, Path(staging) / f"session_{session:02d}")
+
+
+def main() -> None:
+    params = load_params()
+    exit_cleanly_on_sigterm()
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    for leftover in OUT.parent.glob(".capture.*"):  # from a run killed with SIGKILL
+        shutil.rmtree(leftover, ignore_errors=True)
+    staging = Path(tempfile.mkdtemp(prefix=".capture.", dir=OUT.parent))
+    start = time.perf_counter()
+    jobs = [(params, session, str(staging)) for session in range(params.capture.sessions)]
+    try:
+        workers = min(params.capture.workers, len(jobs))
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            summaries = list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc="capture sessions", unit="session"))
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    elapsed = time.perf_counter() - start
+    if OUT.exists():
+        shutil.rmtree(OUT)
+    staging.rename(OUT)
+    images = sum(s["success"] + s["failure"] for s in summaries)
+    shutil.copyfile(OUT / "session_00" / SHEET_NAME, ROOT / "reports" / "capture_contact_sheet_session_00.png")
+    write_json(ROOT / "metrics" / "capture.json", {
+        "images": images,
+        "success": sum(s["success"] for s in summaries),
+        "failure": sum(s["failure"] for s in summaries),
+        "sessions": summaries,
+        "seconds": round(elapsed, 1),
+        "images_per_second": round(images / elapsed, 2),
+        "workers": workers,
+        "resolution": [params.camera.width, params.camera.height],
+    })
+    print(f"captured {images} images in {elapsed:.0f} s ({images / elapsed:.1f} images/s) into {OUT}")
+
+
+if __name__ == "__main__":
+    main()

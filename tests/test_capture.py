@@ -1,0 +1,126 @@
+"""Capture: exact counts, labels equal to the ground truth, determinism, no partial output."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+from PIL import Image
+
+from conftest import ROOT
+from pepperlift import capture
+from pepperlift.capture import INDEX_NAME, SHEET_NAME, capture_session, read_index, session_offsets
+from pepperlift.task import WorldState, is_success
+
+
+def digests(folder):
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def session0(smoke_params, tmp_path_factory):
+    out = tmp_path_factory.mktemp("capture") / "session_00"
+    summary = capture_session(smoke_params, 0, out)
+    return out, summary
+
+
+def test_counts_and_balance(session0, smoke_params):
+    out, summary = session0
+    cfg = smoke_params.capture
+    records = read_index(out)
+    assert len(records) == cfg.success_per_session + cfg.failure_per_session
+    assert sum(r["label"] for r in records) == cfg.success_per_session
+    assert len(list((out / "success").glob("*.png"))) == cfg.success_per_session
+    assert len(list((out / "failure").glob("*.png"))) == cfg.failure_per_session
+    assert (out / SHEET_NAME).is_file()
+    assert summary["success"] == cfg.success_per_session and summary["failure"] == cfg.failure_per_session
+
+
+def test_every_label_is_the_ground_truth_of_its_stored_state(session0, smoke_params):
+    out, _ = session0
+    for record in read_index(out):
+        state = WorldState.from_dict(record["state"])
+        assert int(is_success(state, smoke_params.grasp)) == record["label"], record["file"]
+        assert record["file"].startswith("success/" if record["label"] else "failure/")
+        image = Image.open(out / record["file"])
+        assert image.size == (smoke_params.camera.width, smoke_params.camera.height) and image.mode == "RGB"
+        assert record["session"] == 0 and record["seed"][:2] == [smoke_params.seed, 0]
+
+
+def test_same_seed_gives_identical_bytes(session0, smoke_params, tmp_path):
+    out, _ = session0
+    again = tmp_path / "session_00"
+    capture_session(smoke_params, 0, again)
+    assert digests(again) == digests(out)
+
+
+def test_sessions_differ(session0, smoke_params, tmp_path):
+    out, _ = session0
+    other = tmp_path / "session_01"
+    capture_session(smoke_params, 1, other)
+    assert session_offsets(smoke_params, 0) != session_offsets(smoke_params, 1)
+    assert set(digests(other).values()).isdisjoint(digests(out).values())
+
+
+def test_failing_capture_leaves_nothing_at_the_output(smoke_params, tmp_path, monkeypatch):
+    calls = {"n": 0}
+    original = capture.SessionSampler._sample
+
+    def failing(self, kind, episode):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise RuntimeError("simulated crash mid-session")
+        return original(self, kind, episode)
+
+    monkeypatch.setattr(capture.SessionSampler, "_sample", failing)
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        capture_session(smoke_params, 0, tmp_path / "session_00")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_too_few_episodes_is_a_clear_error(smoke_params, tmp_path):
+    params = smoke_params.model_copy(update={"capture": smoke_params.capture.model_copy(update={"max_episodes": 1})})
+    params = params.model_copy(update={"capture": params.capture.model_copy(
+        update={"success_per_session": 500})})
+    with pytest.raises(capture.CaptureError, match="success .* short"):
+        capture_session(params, 0, tmp_path / "session_00")
+    assert list(tmp_path.iterdir()) == []
+
+
+def _stage_copy(tmp_path):
+    for name in ("stages", "pepperlift", "profiles"):
+        shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "reports").mkdir()
+    subprocess.run([sys.executable, "stages/profile.py", "smoke"], cwd=tmp_path, check=True, capture_output=True)
+    return tmp_path
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_capture_stage_leaves_no_partial_output_and_reruns(tmp_path, signum):
+    repo = _stage_copy(tmp_path)
+    process = subprocess.Popen([sys.executable, "stages/capture.py"], cwd=repo, stdin=subprocess.DEVNULL,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    while not list((repo / "data").glob(".capture.*/*")) and time.time() < deadline:
+        time.sleep(0.2)  # wait until sessions are being written
+    assert process.poll() is None, "the stage ended before it could be interrupted"
+    os.kill(process.pid, signum)
+    process.communicate(timeout=120)
+    assert process.returncode != 0
+    assert not (repo / "data" / "capture").exists()
+    assert list((repo / "data").iterdir()) == []
+    assert not (repo / "metrics").exists()
+    rerun = subprocess.run([sys.executable, "stages/capture.py"], cwd=repo, stdin=subprocess.DEVNULL,
+                           capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    assert sorted(p.name for p in (repo / "data" / "capture").iterdir()) == ["session_00", "session_01"]
+    assert (repo / "metrics" / "capture.json").is_file()
