@@ -1,12 +1,13 @@
 # The pipeline. Each stage lists exactly the params and code it depends on.
 # Small results (metrics/, reports/) are cache: false and committed to git; big ones live in the DVC cache.
+# pepperlift/config.py is deliberately no dependency: it only validates params (no defaults, no
+# values of its own), and DVC tracks every param a stage reads key by key.
 stages:
   grasp_demo:
     cmd: python stages/grasp_demo.py
     deps:
       - stages/grasp_demo.py
       - stages/common.py
-      - pepperlift/config.py
       - pepperlift/sim.py
       - pepperlift/meshes.py
       - pepperlift/robot.py
@@ -37,7 +38,6 @@ stages:
       - stages/capture.py
       - stages/common.py
       - pepperlift/capture.py
-      - pepperlift/config.py
       - pepperlift/sim.py
       - pepperlift/meshes.py
       - pepperlift/robot.py
@@ -60,6 +60,103 @@ stages:
           cache: false
     metrics:
       - metrics/capture.json:
+          cache: false
+
+  train_classifier:
+    matrix:
+      epochs: ${classifier.epochs}
+      batch_size: ${classifier.batch_sizes}
+    cmd: python stages/train_classifier.py --epochs ${item.epochs} --batch-size ${item.batch_size}
+    deps:
+      - stages/train_classifier.py
+      - stages/common.py
+      - pepperlift/classifier.py
+      - pepperlift/capture.py
+      - pepperlift/io.py
+      - data/capture
+    params:
+      - seed
+      - camera
+      - classifier.train_sessions
+      - classifier.val_sessions
+      - classifier.test_sessions
+      - classifier.width
+      - classifier.height
+      - classifier.learning_rate
+    outs:
+      - models/classifier/e${item.epochs}-b${item.batch_size}
+    metrics:
+      - metrics/classifier/e${item.epochs}-b${item.batch_size}.json:
+          cache: false
+    plots:
+      - reports/classifier/e${item.epochs}-b${item.batch_size}/plots/metrics:
+          cache: false
+          x: step
+
+  export_reward:
+    cmd: python stages/export_reward.py
+    deps:
+      - stages/export_reward.py
+      - stages/train_classifier.py
+      - pepperlift/timing.py
+      - stages/common.py
+      - pepperlift/reward.py
+      - pepperlift/classifier.py
+      - pepperlift/io.py
+      - data/capture
+      - models/classifier
+      - metrics/classifier
+    params:
+      - camera
+      - classifier
+      - reward
+    outs:
+      - models/reward
+    metrics:
+      - metrics/reward_model.json:
+          cache: false
+    plots:
+      - reports/reward/test_confusion.csv:
+          cache: false
+          template: confusion
+          x: predicted
+          y: actual
+      - reports/reward/configs.csv:
+          cache: false
+          template: bar_horizontal
+          x: val_accuracy
+          y: config
+
+  reward_curve:
+    cmd: python stages/reward_curve.py
+    deps:
+      - stages/reward_curve.py
+      - stages/common.py
+      - pepperlift/reward.py
+      - pepperlift/classifier.py
+      - pepperlift/demo.py
+      - pepperlift/scene.py
+      - pepperlift/sim.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/io.py
+      - pepperlift/assets
+      - models/reward
+    params:
+      - seed
+      - scene
+      - camera
+      - arm
+      - grasp
+      - demo
+      - reward
+    plots:
+      - reports/reward/scripted_episode.csv:
+          cache: false
+          x: frame
+          y: reward
+    outs:
+      - reports/reward/scripted_episode.png:
           cache: false
 
 # Written by benchmark scripts (not stages): `make bench`.

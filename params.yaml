@@ -57,3 +57,13 @@ capture:
   visible_pixels: 150
   max_episodes: 2000
   sheet_samples: 48
+classifier:
+  train_sessions: [0, 1, 2, 3, 4, 5, 6, 7]
+  val_sessions: [8]
+  test_sessions: [9]
+  width: 160
+  height: 120
+  epochs: [3, 6]
+  batch_sizes: [16, 32, 64]
+  learning_rate: 0.001
+reward: {runtime: onnx, threads: 2, latency_repeats: 300}

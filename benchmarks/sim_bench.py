@@ -9,9 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -22,21 +20,10 @@ sys.path.insert(0, str(ROOT / "stages"))
 from common import load_params  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
 from pepperlift.scene import GrabLiftScene  # noqa: E402
+from pepperlift.timing import timed_ms  # noqa: E402
 
 RESOLUTIONS = ((320, 240), (160, 120), (80, 60))
 TARGET_ACTION_MS = 40.0
-
-
-def timed_ms(function, repeats: int) -> dict:
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        samples.append((time.perf_counter() - start) * 1000)
-    samples.sort()
-    return {"p50_ms": round(statistics.median(samples), 3),
-            "p95_ms": round(samples[min(len(samples) - 1, int(0.95 * len(samples)))], 3),
-            "mean_ms": round(statistics.fmean(samples), 3), "n": repeats}
 
 
 def main() -> None:

@@ -180,6 +180,41 @@ class CaptureConfig(_Strict):
         return self
 
 
+class ClassifierConfig(_Strict):
+    """The reward classifier: session split, input size and the training grid."""
+
+    train_sessions: tuple[int, ...] = Field(min_length=1)
+    val_sessions: tuple[int, ...] = Field(min_length=1)
+    test_sessions: tuple[int, ...] = Field(min_length=1)
+    width: int = Field(ge=16, le=640)
+    height: int = Field(ge=12, le=480)
+    epochs: tuple[int, ...] = Field(min_length=1, description="grid: one configuration per (epochs, batch size)")
+    batch_sizes: tuple[int, ...] = Field(min_length=1)
+    learning_rate: float = Field(gt=0.0, le=1.0)
+
+    @model_validator(mode="after")
+    def _split(self) -> ClassifierConfig:
+        groups = (self.train_sessions, self.val_sessions, self.test_sessions)
+        flat = [s for group in groups for s in group]
+        if len(set(flat)) != len(flat):
+            raise ValueError(f"train_sessions: train/val/test sessions must not overlap, got {list(groups)}")
+        if min(flat) < 0:
+            raise ValueError("train_sessions: session numbers must be >= 0")
+        for name in ("epochs", "batch_sizes"):
+            values = getattr(self, name)
+            if min(values) < 1 or len(set(values)) != len(values):
+                raise ValueError(f"{name}: values must be distinct and >= 1, got {list(values)}")
+        return self
+
+
+class RewardConfig(_Strict):
+    """How the exported reward model is run."""
+
+    runtime: Literal["onnx", "keras"]
+    threads: int = Field(ge=1, le=16)
+    latency_repeats: int = Field(ge=1, le=100_000)
+
+
 class Params(_Strict):
     """Everything in params.yaml."""
 
@@ -191,12 +226,19 @@ class Params(_Strict):
     grasp: GraspConfig
     demo: DemoConfig
     capture: CaptureConfig
+    classifier: ClassifierConfig
+    reward: RewardConfig
 
     @model_validator(mode="after")
-    def _demo_cube_exists(self) -> Params:
+    def _cross_checks(self) -> Params:
         names = [cube.name for cube in self.scene.cubes]
         if self.demo.cube not in names:
             raise ValueError(f"demo.cube: {self.demo.cube!r} is not one of scene.cubes {names}")
+        c = self.classifier
+        used = max(c.train_sessions + c.val_sessions + c.test_sessions)
+        if used >= self.capture.sessions:
+            raise ValueError(f"classifier.train_sessions: session {used} does not exist "
+                             f"(capture.sessions = {self.capture.sessions})")
         return self
 
 

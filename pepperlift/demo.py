@@ -73,8 +73,9 @@ def _frame(scene: GrabLiftScene, phase: str) -> DemoFrame:
     return DemoFrame(phase, scene.render(), state, is_success(state, scene.grasp))
 
 
-def filmstrip(frames: list[DemoFrame], columns: int = 6, caption_height: int = 18) -> Image.Image:
-    """A grid of the frames, each captioned with its phase and ground-truth flag."""
+def filmstrip(frames: list[DemoFrame], columns: int = 6, caption_height: int = 18,
+              extra: list[str] | None = None) -> Image.Image:
+    """A grid of the frames, each captioned with its phase, ground-truth flag and ``extra`` text."""
     height, width = frames[0].image.shape[:2]
     rows = -(-len(frames) // columns)
     sheet = Image.new("RGB", (columns * width, rows * (height + caption_height)), "white")
@@ -83,6 +84,8 @@ def filmstrip(frames: list[DemoFrame], columns: int = 6, caption_height: int = 1
         x, y = (index % columns) * width, (index // columns) * (height + caption_height)
         sheet.paste(Image.fromarray(frame.image), (x, y))
         label = f"{index:02d} {frame.phase}  GT success: {'YES' if frame.success else 'no'}"
+        if extra:
+            label += f"  {extra[index]}"
         draw.rectangle([x, y + height, x + width - 1, y + height + caption_height - 1],
                        fill=(40, 160, 60) if frame.success else (60, 60, 60))
         draw.text((x + 4, y + height + 3), label, fill="white")

@@ -74,3 +74,18 @@ capture:                   # the labelled dataset (stage capture -> data/capture
   visible_pixels: 150       # of the held cube in a success frame (at 320x240)
   max_episodes: 2000
   sheet_samples: 48
+
+classifier:                # the reward classifier (TensorFlow tutorial CNN), split by session 8/1/1
+  train_sessions: [0, 1, 2, 3, 4, 5, 6, 7]
+  val_sessions: [8]
+  test_sessions: [9]
+  width: 160               # the paper predicts rewards from 160x120 images
+  height: 120
+  epochs: [3, 6]           # grid: 2 x 3 = 6 configurations, chosen on validation accuracy
+  batch_sizes: [16, 32, 64]
+  learning_rate: 0.001
+
+reward:                    # how the exported reward model runs inside the environment
+  runtime: onnx            # onnx (ONNX Runtime, fp32) or keras
+  threads: 2
+  latency_repeats: 300

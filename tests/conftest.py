@@ -37,3 +37,15 @@ def scene(smoke_params):
 
     with GrabLiftScene(smoke_params.scene, smoke_params.camera, smoke_params.arm, smoke_params.grasp) as world:
         yield world
+
+
+@pytest.fixture(scope="session")
+def smoke_capture(smoke_params, tmp_path_factory):
+    """All smoke-profile sessions captured once: tmp/capture/session_XX."""
+    from pepperlift.capture import capture_session
+
+    root = tmp_path_factory.mktemp("smoke") / "capture"
+    root.mkdir()
+    for session in range(smoke_params.capture.sessions):
+        capture_session(smoke_params, session, root / f"session_{session:02d}")
+    return root

@@ -10,7 +10,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 import yaml
 from PIL import Image
@@ -27,26 +26,23 @@ def digests(folder):
 
 
 @pytest.fixture(scope="module")
-def session0(smoke_params, tmp_path_factory):
-    out = tmp_path_factory.mktemp("capture") / "session_00"
-    summary = capture_session(smoke_params, 0, out)
-    return out, summary
+def session0(smoke_capture):
+    return smoke_capture / "session_00"
 
 
 def test_counts_and_balance(session0, smoke_params):
-    out, summary = session0
+    out = session0
     cfg = smoke_params.capture
     records = read_index(out)
     assert len(records) == cfg.success_per_session + cfg.failure_per_session
     assert sum(r["label"] for r in records) == cfg.success_per_session
     assert len(list((out / "success").glob("*.png"))) == cfg.success_per_session
     assert len(list((out / "failure").glob("*.png"))) == cfg.failure_per_session
-    assert (out / SHEET_NAME).is_file()
-    assert summary["success"] == cfg.success_per_session and summary["failure"] == cfg.failure_per_session
+    assert (out / SHEET_NAME).is_file() and (out / INDEX_NAME).is_file()
 
 
 def test_every_label_is_the_ground_truth_of_its_stored_state(session0, smoke_params):
-    out, _ = session0
+    out = session0
     for record in read_index(out):
         state = WorldState.from_dict(record["state"])
         assert int(is_success(state, smoke_params.grasp)) == record["label"], record["file"]
@@ -57,16 +53,15 @@ def test_every_label_is_the_ground_truth_of_its_stored_state(session0, smoke_par
 
 
 def test_same_seed_gives_identical_bytes(session0, smoke_params, tmp_path):
-    out, _ = session0
+    out = session0
     again = tmp_path / "session_00"
-    capture_session(smoke_params, 0, again)
+    summary = capture_session(smoke_params, 0, again)
+    assert summary["success"] == smoke_params.capture.success_per_session
     assert digests(again) == digests(out)
 
 
-def test_sessions_differ(session0, smoke_params, tmp_path):
-    out, _ = session0
-    other = tmp_path / "session_01"
-    capture_session(smoke_params, 1, other)
+def test_sessions_differ(session0, smoke_capture, smoke_params):
+    out, other = session0, smoke_capture / "session_01"
     assert session_offsets(smoke_params, 0) != session_offsets(smoke_params, 1)
     assert set(digests(other).values()).isdisjoint(digests(out).values())
 
@@ -122,5 +117,5 @@ def test_interrupted_capture_stage_leaves_no_partial_output_and_reruns(tmp_path,
     rerun = subprocess.run([sys.executable, "stages/capture.py"], cwd=repo, stdin=subprocess.DEVNULL,
                            capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-2000:]
-    assert sorted(p.name for p in (repo / "data" / "capture").iterdir()) == ["session_00", "session_01"]
+    assert sorted(p.name for p in (repo / "data" / "capture").iterdir()) == ["session_00", "session_01", "session_02"]
     assert (repo / "metrics" / "capture.json").is_file()

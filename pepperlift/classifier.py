@@ -1,0 +1,168 @@
+"""The reward classifier: TensorFlow's image-classification tutorial CNN, trained on captured sessions.
+
+Images are checked (present, complete, right size) before anything is trained, resized
+once with :func:`preprocess` (also used by the environment at inference time), and fed
+through a seeded ``tf.data`` pipeline. The network outputs two logits; the reward is the
+softmax probability of class 1 (success).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
+import numpy as np  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from pepperlift.capture import read_index  # noqa: E402
+
+
+class DatasetError(ValueError):
+    """Captured images are missing, truncated or of the wrong size; the message lists them."""
+
+
+@dataclass(frozen=True)
+class Split:
+    images: np.ndarray  # uint8 (n, height, width, 3), already preprocessed
+    labels: np.ndarray  # int64 (n,)
+    files: tuple[str, ...]
+
+
+def preprocess(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an RGB uint8 frame to ``size`` = (width, height) with PIL's bilinear filter."""
+    if image.shape[1] == size[0] and image.shape[0] == size[1]:
+        return image
+    return np.asarray(Image.fromarray(image).resize(size, Image.Resampling.BILINEAR))
+
+
+def load_split(capture_dir: Path, sessions, source_size: tuple[int, int], size: tuple[int, int]) -> Split:
+    """Load and check every image of ``sessions``; raise DatasetError listing all bad files."""
+    images, labels, files, bad = [], [], [], []
+    for session in sessions:
+        folder = Path(capture_dir) / f"session_{session:02d}"
+        try:
+            records = read_index(folder)
+        except (OSError, ValueError) as error:
+            raise DatasetError(f"cannot read the index of {folder}: {error}") from None
+        for record in records:
+            path = folder / record["file"]
+            try:
+                with Image.open(path) as handle:
+                    handle.load()  # decodes fully: a truncated PNG fails here
+                    if handle.size != source_size or handle.mode != "RGB":
+                        raise ValueError(f"is {handle.size[0]}x{handle.size[1]} {handle.mode}, "
+                                         f"expected {source_size[0]}x{source_size[1]} RGB")
+                    pixels = np.asarray(handle)
+            except (OSError, ValueError, SyntaxError) as error:
+                bad.append(f"{path}: {error}")
+                continue
+            images.append(preprocess(pixels, size))
+            labels.append(int(record["label"]))
+            files.append(str(path))
+    if bad:
+        listing = "\n  ".join(bad[:50]) + (f"\n  ... and {len(bad) - 50} more" if len(bad) > 50 else "")
+        raise DatasetError(f"{len(bad)} bad image(s):\n  {listing}")
+    if not images:
+        raise DatasetError(f"no images in sessions {list(sessions)} of {capture_dir}")
+    return Split(np.stack(images), np.asarray(labels, dtype=np.int64), tuple(files))
+
+
+def build_model(size: tuple[int, int]):
+    """The tutorial CNN: Rescaling -> 3 x (Conv 3x3 same ReLU + MaxPool) -> Dense 128 -> 2 logits."""
+    import keras
+    from keras import layers
+
+    width, height = size
+    return keras.Sequential([
+        keras.Input((height, width, 3), name="image"),
+        layers.Rescaling(1.0 / 255),
+        layers.Conv2D(16, 3, padding="same", activation="relu"),
+        layers.MaxPooling2D(),
+        layers.Conv2D(32, 3, padding="same", activation="relu"),
+        layers.MaxPooling2D(),
+        layers.Conv2D(64, 3, padding="same", activation="relu"),
+        layers.MaxPooling2D(),
+        layers.Flatten(),
+        layers.Dense(128, activation="relu"),
+        layers.Dense(2, name="logits"),
+    ], name="reward_classifier")
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, NumPy and TensorFlow, and make TF ops deterministic."""
+    import keras
+    import tensorflow as tf
+
+    keras.utils.set_random_seed(seed)
+    tf.config.experimental.enable_op_determinism()
+
+
+def dataset(split: Split, batch_size: int, shuffle: bool, seed: int):
+    """A tf.data pipeline over a split (shuffled with a fixed seed, reshuffled each epoch)."""
+    import tensorflow as tf
+
+    data = tf.data.Dataset.from_tensor_slices((split.images, split.labels))
+    if shuffle:
+        data = data.shuffle(len(split.labels), seed=seed, reshuffle_each_iteration=True)
+    return data.batch(batch_size).prefetch(tf.data.AUTOTUNE)
+
+
+def success_probability(logits: np.ndarray) -> np.ndarray:
+    """Softmax probability of class 1 from (n, 2) logits, computed stably."""
+    logits = np.asarray(logits, dtype=np.float64)
+    shifted = logits - logits.max(axis=1, keepdims=True)
+    exp = np.exp(shifted)
+    return (exp[:, 1] / exp.sum(axis=1)).astype(np.float32)
+
+
+def scores(labels: np.ndarray, probability: np.ndarray, threshold: float = 0.5) -> dict:
+    """Accuracy, precision, recall, log loss and confusion counts of success predictions."""
+    predicted = (probability >= threshold).astype(np.int64)
+    tp = int(((predicted == 1) & (labels == 1)).sum())
+    tn = int(((predicted == 0) & (labels == 0)).sum())
+    fp = int(((predicted == 1) & (labels == 0)).sum())
+    fn = int(((predicted == 0) & (labels == 1)).sum())
+    clipped = np.clip(probability.astype(np.float64), 1e-7, 1 - 1e-7)
+    loss = -np.mean(labels * np.log(clipped) + (1 - labels) * np.log(1 - clipped))
+    return {
+        "n": int(len(labels)),
+        "accuracy": round((tp + tn) / len(labels), 6),
+        "precision": round(tp / (tp + fp), 6) if tp + fp else 0.0,
+        "recall": round(tp / (tp + fn), 6) if tp + fn else 0.0,
+        "loss": round(float(loss), 6),
+        "confusion": {"tn": tn, "fp": fp, "fn": fn, "tp": tp},
+    }
+
+
+def predict_logits(model, images: np.ndarray, batch_size: int = 256) -> np.ndarray:
+    return np.concatenate([np.asarray(model(images[i:i + batch_size], training=False))
+                           for i in range(0, len(images), batch_size)])
+
+
+def train(train_split: Split, val_split: Split, size, epochs: int, batch_size: int, learning_rate: float,
+          seed: int, live=None):
+    """Train one configuration; log per-epoch loss/accuracy to a dvclive ``live`` if given."""
+    import keras
+
+    seed_everything(seed)
+    model = build_model(size)
+    model.compile(optimizer=keras.optimizers.Adam(learning_rate),
+                  loss=keras.losses.SparseCategoricalCrossentropy(from_logits=True),
+                  metrics=["accuracy"])
+
+    class _Log(keras.callbacks.Callback):
+        def on_epoch_end(self, epoch, logs=None):
+            if live is not None:
+                for name, value in (logs or {}).items():
+                    live.log_metric(name.replace("val_", "val/") if name.startswith("val_") else f"train/{name}",
+                                    float(value))
+                live.next_step()
+
+    start = time.perf_counter()
+    history = model.fit(dataset(train_split, batch_size, True, seed), epochs=epochs,
+                        validation_data=dataset(val_split, 256, False, seed), verbose=2, callbacks=[_Log()])
+    return model, history.history, time.perf_counter() - start

@@ -1,0 +1,33 @@
+"""Stage reward_curve: the exported reward along a scripted approach-grasp-lift episode.
+
+Writes reports/reward/scripted_episode.csv (frame, phase, reward, ground truth) for dvc plots
+and reports/reward/scripted_episode.png (the frames, each captioned with its reward).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common import ROOT, load_params
+from pepperlift.demo import filmstrip, run_grab_and_lift
+from pepperlift.io import atomic_write_bytes, write_png
+from pepperlift.reward import RewardModel
+from pepperlift.scene import GrabLiftScene
+
+
+def main() -> None:
+    params = load_params()
+    model = RewardModel(ROOT / "models" / "reward", params.reward.runtime, params.reward.threads)
+    with GrabLiftScene(params.scene, params.camera, params.arm, params.grasp) as scene:
+        frames = run_grab_and_lift(scene, params.demo, np.random.default_rng(params.seed))
+    rewards = model(np.stack([frame.image for frame in frames]))
+    rows = ["frame,phase,reward,ground_truth"] + [
+        f"{i},{f.phase},{r:.6f},{int(f.success)}" for i, (f, r) in enumerate(zip(frames, rewards))]
+    out = ROOT / "reports" / "reward"
+    atomic_write_bytes(out / "scripted_episode.csv", ("\n".join(rows) + "\n").encode())
+    write_png(out / "scripted_episode.png", filmstrip(frames, extra=[f"r={r:.4f}" for r in rewards]))
+    print("reward per frame:", " ".join(f"{r:.4f}" for r in rewards))
+
+
+if __name__ == "__main__":
+    main()
