@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
 import tempfile
 import zipfile
@@ -124,11 +123,13 @@ class RewardModel:
         if runtime not in RUNTIMES:
             raise RewardModelError(f"unknown reward runtime {runtime!r}; choose one of {list(RUNTIMES)}")
         self.model_dir = Path(model_dir)
-        manifest = json.loads((self.model_dir / MANIFEST).read_text()) if (self.model_dir / MANIFEST).is_file() \
-            else None
-        if manifest is None:
+        if not (self.model_dir / MANIFEST).is_file():
             raise RewardModelError(f"{self.model_dir}: no {MANIFEST}; export the model with the export_reward stage")
-        self.size = (manifest["input"]["width"], manifest["input"]["height"])
+        try:
+            manifest = json.loads((self.model_dir / MANIFEST).read_text())
+            self.size = (int(manifest["input"]["width"]), int(manifest["input"]["height"]))
+        except (ValueError, KeyError, TypeError) as error:
+            raise RewardModelError(f"{self.model_dir / MANIFEST}: not a valid manifest ({error})") from None
         self.runtime = runtime
         if runtime == "keras":
             self._keras = load_keras(verified_file(self.model_dir, KERAS_FILE))
@@ -160,7 +161,3 @@ class RewardModel:
         images = np.stack([preprocess(frame, self.size) for frame in batch])
         probability = success_probability(self.logits(images))
         return probability[0] if single else probability
-
-
-def reward_threads() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
