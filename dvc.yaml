@@ -14,6 +14,7 @@ stages:
       - pepperlift/task.py
       - pepperlift/scene.py
       - pepperlift/demo.py
+      - pepperlift/sheets.py
       - pepperlift/io.py
       - pepperlift/assets
     params:
@@ -44,6 +45,7 @@ stages:
       - pepperlift/task.py
       - pepperlift/scene.py
       - pepperlift/demo.py
+      - pepperlift/sheets.py
       - pepperlift/io.py
       - pepperlift/assets
     params:
@@ -135,6 +137,7 @@ stages:
       - pepperlift/reward.py
       - pepperlift/classifier.py
       - pepperlift/demo.py
+      - pepperlift/sheets.py
       - pepperlift/scene.py
       - pepperlift/sim.py
       - pepperlift/robot.py

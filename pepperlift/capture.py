@@ -34,12 +34,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image
 
 from pepperlift.config import ARM_JOINTS, ARM_LIMITS, Params
-from pepperlift.demo import demo_phases, grab_and_lift
+from pepperlift.demo import aim_roll, grab_and_lift
 from pepperlift.io import atomic_write_bytes, png_bytes, write_png
 from pepperlift.scene import GrabLiftScene
+from pepperlift.sheets import SUCCESS_COLOUR, captioned_grid
 from pepperlift.task import TABLE_TOP_Z, WorldState, is_success
 
 LABELS = {0: "failure", 1: "success"}
@@ -157,7 +158,7 @@ class SessionSampler:
             demo = self.params.demo
             cube = self.params.scene.cubes[int(rng.integers(len(self.params.scene.cubes)))]
             nominal = next(c for c in self.params.scene.cubes if c.name == demo.cube)
-            roll = demo_phases(demo, cube.xy[1] - nominal.xy[1])[1][1][3] + rng.normal(0.0, 0.12)
+            roll = aim_roll(demo, cube.xy[1] - nominal.xy[1]) + rng.normal(0.0, 0.12)
             return [_clip("RShoulderPitch", demo.grasp_pitch - abs(rng.normal(0.0, 0.1))),
                     _clip("RElbowRoll", demo.elbow_roll + abs(rng.normal(0.0, 0.15))), hand,
                     _clip("RShoulderRoll", roll)]
@@ -259,18 +260,9 @@ def _spread(items: list, count: int) -> list:
 
 def contact_sheet(items: list[tuple[np.ndarray, str]], columns: int = 8) -> Image.Image:
     """Thumbnails in a grid, each captioned; success captions green."""
-    height, width = items[0][0].shape[:2]
-    caption = 14
-    rows = -(-len(items) // columns)
-    sheet = Image.new("RGB", (columns * width, rows * (height + caption)), "white")
-    draw = ImageDraw.Draw(sheet)
-    for index, (image, label) in enumerate(items):
-        x, y = (index % columns) * width, (index // columns) * (height + caption)
-        sheet.paste(Image.fromarray(image), (x, y))
-        colour = (40, 160, 60) if label.startswith("success") else (70, 70, 70)
-        draw.rectangle([x, y + height, x + width - 1, y + height + caption - 1], fill=colour)
-        draw.text((x + 3, y + height + 1), label, fill="white")
-    return sheet
+    tiles = [(image, label, SUCCESS_COLOUR if label.startswith("success") else (70, 70, 70))
+             for image, label in items]
+    return captioned_grid(tiles, columns, caption_height=14, text_offset=(3, 1))
 
 
 def read_index(session_dir: Path) -> list[dict]:

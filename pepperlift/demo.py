@@ -6,10 +6,11 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image
 
 from pepperlift.config import ARM_LIMITS, DemoConfig
 from pepperlift.scene import GrabLiftScene
+from pepperlift.sheets import SUCCESS_COLOUR, captioned_grid
 from pepperlift.task import WorldState, is_success
 
 
@@ -26,6 +27,12 @@ class DemoFrame:
 SHOULDER_TO_CUBE_RADIUS = 0.375
 
 
+def aim_roll(demo: DemoConfig, cube_dy: float, miss: bool = False) -> float:
+    """Shoulder roll (rad) that brings the open hand over a cube displaced sideways by ``cube_dy``."""
+    roll = demo.shoulder_roll + cube_dy / SHOULDER_TO_CUBE_RADIUS + (demo.miss_roll_offset if miss else 0.0)
+    return float(np.clip(roll, ARM_LIMITS["RShoulderRoll"][0], ARM_LIMITS["RShoulderRoll"][1]))
+
+
 def demo_phases(demo: DemoConfig, cube_dy: float = 0.0, miss: bool = False) -> list[tuple[str, list[float]]]:
     """Joint targets (RShoulderPitch, RElbowRoll, RHand, RShoulderRoll) of each scripted phase.
 
@@ -33,8 +40,7 @@ def demo_phases(demo: DemoConfig, cube_dy: float = 0.0, miss: bool = False) -> l
     roll aims at it. The deliberate miss adds ``miss_roll_offset`` so the hand
     closes beside the cube instead of around it.
     """
-    roll = demo.shoulder_roll + cube_dy / SHOULDER_TO_CUBE_RADIUS + (demo.miss_roll_offset if miss else 0.0)
-    roll = float(np.clip(roll, ARM_LIMITS["RShoulderRoll"][0], ARM_LIMITS["RShoulderRoll"][1]))
+    roll = aim_roll(demo, cube_dy, miss)
     return [
         ("open", [demo.pre_grasp_pitch, demo.elbow_roll, demo.open_hand, roll]),
         ("descend", [demo.grasp_pitch, demo.elbow_roll, demo.open_hand, roll]),
@@ -76,17 +82,10 @@ def _frame(scene: GrabLiftScene, phase: str) -> DemoFrame:
 def filmstrip(frames: list[DemoFrame], columns: int = 6, caption_height: int = 18,
               extra: list[str] | None = None) -> Image.Image:
     """A grid of the frames, each captioned with its phase, ground-truth flag and ``extra`` text."""
-    height, width = frames[0].image.shape[:2]
-    rows = -(-len(frames) // columns)
-    sheet = Image.new("RGB", (columns * width, rows * (height + caption_height)), "white")
-    draw = ImageDraw.Draw(sheet)
+    tiles = []
     for index, frame in enumerate(frames):
-        x, y = (index % columns) * width, (index // columns) * (height + caption_height)
-        sheet.paste(Image.fromarray(frame.image), (x, y))
         label = f"{index:02d} {frame.phase}  GT success: {'YES' if frame.success else 'no'}"
         if extra:
             label += f"  {extra[index]}"
-        draw.rectangle([x, y + height, x + width - 1, y + height + caption_height - 1],
-                       fill=(40, 160, 60) if frame.success else (60, 60, 60))
-        draw.text((x + 4, y + height + 3), label, fill="white")
-    return sheet
+        tiles.append((frame.image, label, SUCCESS_COLOUR if frame.success else (60, 60, 60)))
+    return captioned_grid(tiles, columns, caption_height, text_offset=(4, 3))
