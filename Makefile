@@ -4,7 +4,7 @@ PYTHON ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements.lock pyproject.toml | cksum | cut -d' ' -f1)
-PYTEST_ARGS ?=
+PYTEST_ARGS ?= --durations=25
 
 .PHONY: setup venv meshes repro test bench profile clean-venv
 
@@ -36,7 +36,7 @@ bench: setup
 	$(PY) benchmarks/sim_bench.py
 
 profile: venv
-	$(PY) stages/profile.py $(P)
+	$(PY) stages/use_profile.py $(P)
 
 clean-venv:
 	rm -rf $(VENV)

@@ -111,7 +111,9 @@ stages:
     params:
       - camera
       - classifier
-      - reward
+      - reward.runtime
+      - reward.threads
+      - reward.latency_repeats
     outs:
       - models/reward
     metrics:
@@ -152,14 +154,196 @@ stages:
       - arm
       - grasp
       - demo
-      - reward
+      - reward.runtime
+      - reward.threads
+      - reward.curve_frames_per_phase
     plots:
       - reports/reward/scripted_episode.csv:
           cache: false
           x: frame
-          y: reward
+          y: log10_reward
     outs:
       - reports/reward/scripted_episode.png:
+          cache: false
+
+  prepare_representation:
+    matrix:
+      representation: ${policy.representations}
+    cmd: python stages/prepare_representation.py --name ${item.representation}
+    deps:
+      - stages/prepare_representation.py
+      - stages/common.py
+      - pepperlift/representations.py
+      - pepperlift/pca.py
+      - pepperlift/encoders.py
+      - pepperlift/artifacts.py
+      - pepperlift/classifier.py
+      - pepperlift/capture.py
+      - pepperlift/io.py
+      - data/capture
+    params:
+      - seed
+      - camera
+      - classifier.train_sessions
+      - representations
+    outs:
+      - models/representations/${item.representation}
+
+  train_policy:
+    matrix:
+      algo: ${policy.algorithms}
+      representation: ${policy.representations}
+      seed: ${policy.seeds}
+    cmd: python stages/train_policy.py --algo ${item.algo} --representation ${item.representation} --seed ${item.seed}
+    deps:
+      - stages/train_policy.py
+      - stages/common.py
+      - pepperlift/policy.py
+      - pepperlift/env.py
+      - pepperlift/representations.py
+      - pepperlift/pca.py
+      - pepperlift/encoders.py
+      - pepperlift/artifacts.py
+      - pepperlift/reward.py
+      - pepperlift/classifier.py
+      - pepperlift/scene.py
+      - pepperlift/sim.py
+      - pepperlift/meshes.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/io.py
+      - pepperlift/assets
+      - models/reward
+      - models/representations/${item.representation}
+    params:
+      - scene
+      - camera
+      - arm
+      - grasp
+      - env
+      - reward.runtime
+      - policy.timesteps.${item.representation}
+      - policy.hyperparameters
+      - policy.n_envs
+      - policy.replay_buffer_gb
+      - policy.torch_threads
+    outs:
+      - models/policies/${item.algo}-${item.representation}-s${item.seed}
+    metrics:
+      - metrics/policies/${item.algo}-${item.representation}-s${item.seed}.json:
+          cache: false
+    plots:
+      - reports/policies/${item.algo}-${item.representation}-s${item.seed}/plots/metrics:
+          cache: false
+          x: step
+
+  evaluate_policy:
+    matrix:
+      algo: ${policy.algorithms}
+      representation: ${policy.representations}
+      seed: ${policy.seeds}
+    cmd: python stages/evaluate_policy.py --algo ${item.algo} --representation ${item.representation} --seed ${item.seed}
+    deps:
+      - stages/evaluate_policy.py
+      - stages/train_policy.py
+      - stages/common.py
+      - pepperlift/evaluation.py
+      - pepperlift/policy.py
+      - pepperlift/env.py
+      - pepperlift/representations.py
+      - pepperlift/pca.py
+      - pepperlift/encoders.py
+      - pepperlift/artifacts.py
+      - pepperlift/reward.py
+      - pepperlift/classifier.py
+      - pepperlift/scene.py
+      - pepperlift/sim.py
+      - pepperlift/meshes.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/io.py
+      - pepperlift/assets
+      - models/reward
+      - models/representations/${item.representation}
+      - models/policies/${item.algo}-${item.representation}-s${item.seed}
+    params:
+      - scene
+      - camera
+      - arm
+      - grasp
+      - env
+      - reward.runtime
+      - policy.timesteps.${item.representation}
+      - policy.hyperparameters
+      - policy.torch_threads
+      - evaluation.timesteps
+      - evaluation.seed
+    metrics:
+      - metrics/eval/${item.algo}-${item.representation}-s${item.seed}.json:
+          cache: false
+    plots:
+      - reports/eval/${item.algo}-${item.representation}-s${item.seed}.csv:
+          cache: false
+          x: episode
+          y: reward
+
+  report:
+    cmd: python stages/report.py
+    deps:
+      - stages/report.py
+      - stages/common.py
+      - pepperlift/report.py
+      - pepperlift/evaluation.py
+      - pepperlift/policy.py
+      - pepperlift/sheets.py
+      - pepperlift/env.py
+      - pepperlift/representations.py
+      - pepperlift/pca.py
+      - pepperlift/encoders.py
+      - pepperlift/artifacts.py
+      - pepperlift/reward.py
+      - pepperlift/classifier.py
+      - pepperlift/scene.py
+      - pepperlift/sim.py
+      - pepperlift/meshes.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/io.py
+      - pepperlift/assets
+      - models/reward
+      - models/representations
+      - models/policies
+      - metrics/eval
+      - reports/eval
+    params:
+      - profile
+      - scene
+      - camera
+      - arm
+      - grasp
+      - env
+      - reward.runtime
+      - policy
+      - evaluation
+    metrics:
+      - metrics/results.json:
+          cache: false
+    outs:
+      - reports/results.md:
+          cache: false
+      - reports/filmstrips:
+          cache: false
+    plots:
+      - reports/results/success_by_representation.csv:
+          cache: false
+          template: bar_horizontal
+          x: avg_task_success_pct
+          y: representation
+      - reports/results/training_curves.png:
+          cache: false
+      - reports/results/test_curves.png:
+          cache: false
+      - reports/results/success_by_representation.png:
           cache: false
 
 # Written by benchmark scripts (not stages): `make bench`.

@@ -213,6 +213,114 @@ class RewardConfig(_Strict):
     runtime: Literal["onnx", "keras"]
     threads: int = Field(ge=1, le=16)
     latency_repeats: int = Field(ge=1, le=100_000)
+    curve_frames_per_phase: int = Field(ge=1, le=64, description="frames per scripted phase in the reward curve")
+
+
+class EnvConfig(_Strict):
+    """The Gymnasium environment around the scene (episode length, reward camera, termination)."""
+
+    max_episode_steps: int = Field(ge=1, le=10_000, description="time limit (the paper: 50 actions)")
+    success_threshold: float = Field(gt=0.0, le=1.0, description="episode ends when predicted success >= this")
+    reward_camera: tuple[int, int] = Field(description="(width, height) the mouth camera renders for the reward")
+
+    @model_validator(mode="after")
+    def _camera(self) -> EnvConfig:
+        width, height = self.reward_camera
+        if not (16 <= width <= 1280 and 12 <= height <= 960):
+            raise ValueError(f"reward_camera: [{width}, {height}] is outside [16..1280] x [12..960]")
+        return self
+
+
+class PCAConfig(_Strict):
+    """PCA of camera images (the pca50 representation), fitted on the training sessions only."""
+
+    width: int = Field(ge=8, le=640, description="images are resized to this before projection")
+    height: int = Field(ge=6, le=480)
+    max_images: int = Field(ge=60, le=1_000_000, description="at most this many training images are used")
+
+
+class EmbeddingConfig(_Strict):
+    """The ImageNet-pretrained image encoder of the embeddings representation."""
+
+    backbone: Literal["efficientnet_lite0", "resnet50"]
+    resnet50_weights: str | None = Field(description="local Keras ResNet50 weights file (backbone resnet50 only)")
+    width: int = Field(ge=32, le=640, description="frames are resized to this before encoding")
+    height: int = Field(ge=32, le=480)
+
+    @model_validator(mode="after")
+    def _weights(self) -> EmbeddingConfig:
+        if self.backbone == "resnet50" and not self.resnet50_weights:
+            raise ValueError("resnet50_weights: backbone resnet50 needs a local weights file (nothing is downloaded)")
+        return self
+
+
+class RepresentationsConfig(_Strict):
+    """Resources the state representations are built from."""
+
+    pca: PCAConfig
+    embedding: EmbeddingConfig
+
+
+#: SB3 hyperparameters a profile may override (an empty mapping = SB3's defaults, the paper protocol).
+HYPERPARAMETERS = ("learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
+                   "train_freq", "gradient_steps")
+INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps")
+
+
+class PolicyConfig(_Strict):
+    """Policy training: the algorithm x representation x seed grid and its budgets."""
+
+    algorithms: tuple[str, ...] = Field(min_length=1)
+    representations: tuple[str, ...] = Field(min_length=1)
+    seeds: tuple[int, ...] = Field(min_length=1)
+    timesteps: dict[str, int] = Field(description="training timesteps per representation")
+    hyperparameters: dict[str, float | int] = Field(description="overrides of SB3's defaults; {} = defaults")
+    n_envs: int = Field(ge=1, le=16, description="environments stepped in parallel processes")
+    replay_buffer_gb: float = Field(gt=0.0, le=512.0, description="replay buffers are capped to this size")
+    torch_threads: int = Field(ge=1, le=64)
+
+    @model_validator(mode="after")
+    def _names(self) -> PolicyConfig:
+        from pepperlift.policy import ALGORITHMS
+        from pepperlift.representations import REPRESENTATIONS
+
+        for name in self.algorithms:
+            if name not in ALGORITHMS:
+                raise ValueError(f"algorithms: unknown algorithm {name!r}; choose from {sorted(ALGORITHMS)}")
+        for name in self.representations:
+            if name not in REPRESENTATIONS:
+                raise ValueError(f"representations: unknown representation {name!r}; "
+                                 f"choose from {sorted(REPRESENTATIONS)}")
+        for field in ("algorithms", "representations", "seeds"):
+            values = getattr(self, field)
+            if len(set(values)) != len(values):
+                raise ValueError(f"{field}: values must be distinct, got {list(values)}")
+        if min(self.seeds) < 0:
+            raise ValueError("seeds: seeds must be >= 0")
+        missing = [name for name in self.representations if name not in self.timesteps]
+        if missing:
+            raise ValueError(f"timesteps: no budget for {missing}")
+        for name, steps in self.timesteps.items():
+            if not 1 <= steps <= 10_000_000:
+                raise ValueError(f"timesteps: {name}: {steps} must be in [1, 10000000]")
+        for key, value in self.hyperparameters.items():
+            if key not in HYPERPARAMETERS:
+                raise ValueError(f"hyperparameters: unknown key {key!r}; allowed: {list(HYPERPARAMETERS)}")
+            if key in INTEGER_HYPERPARAMETERS and not isinstance(value, int):
+                raise ValueError(f"hyperparameters: {key}: must be an integer, got {value!r}")
+            lowest = 0 if key == "learning_starts" else 1e-12
+            if value < lowest:
+                raise ValueError(f"hyperparameters: {key}: {value} must be {'>= 0' if lowest == 0 else '> 0'}")
+        return self
+
+
+class EvaluationConfig(_Strict):
+    """Testing trained policies with deterministic actions in fresh, seeded episodes."""
+
+    timesteps: int = Field(ge=1, le=10_000_000, description="test timesteps per policy (whole episodes)")
+    seed: int = Field(ge=0, le=2**31 - 1, description="episode k is reset with seed + k")
+    filmstrip_representations: tuple[str, ...] = Field(description="representations whose best policy is filmed")
+    filmstrip_columns: int = Field(ge=1, le=20)
 
 
 class Params(_Strict):
@@ -228,6 +336,10 @@ class Params(_Strict):
     capture: CaptureConfig
     classifier: ClassifierConfig
     reward: RewardConfig
+    env: EnvConfig
+    representations: RepresentationsConfig
+    policy: PolicyConfig
+    evaluation: EvaluationConfig
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Params:
@@ -239,6 +351,10 @@ class Params(_Strict):
         if used >= self.capture.sessions:
             raise ValueError(f"classifier.train_sessions: session {used} does not exist "
                              f"(capture.sessions = {self.capture.sessions})")
+        for name in self.evaluation.filmstrip_representations:
+            if name not in self.policy.representations:
+                raise ValueError(f"evaluation.filmstrip_representations: {name!r} is not trained "
+                                 f"(policy.representations = {list(self.policy.representations)})")
         return self
 
 

@@ -10,34 +10,22 @@ success, computed by ONNX Runtime (or Keras, for checking).
 
 from __future__ import annotations
 
-import hashlib
 import json
-import shutil
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from pepperlift.artifacts import MANIFEST, ArtifactError, onnx_session, read_manifest, staged_folder, verified_file, write_manifest
 from pepperlift.classifier import preprocess, success_probability
-from pepperlift.io import atomic_write_bytes
 
-MANIFEST = "manifest.json"
 KERAS_FILE = "reward.keras"
 ONNX_FILE = "reward.onnx"
 RUNTIMES = ("onnx", "keras")
 
 
-class RewardModelError(ValueError):
+class RewardModelError(ArtifactError):
     """The reward model is missing, tampered with, or of a refused kind."""
-
-
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _contains_lambda(config) -> bool:
@@ -74,46 +62,83 @@ def load_keras(path: Path):
     return keras.saving.load_model(path, safe_mode=True, compile=False)
 
 
+#: Keras stamps the save time into metadata.json and the zip entries; fixed values make a re-export
+#: of the same weights byte-identical, so DVC does not see a new reward model (and retrain policies).
+FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+FIXED_DATE_SAVED = "1980-01-01@00:00:00"
+
+
+def normalise_keras_archive(path: Path) -> None:
+    """Rewrite a .keras zip with fixed timestamps and save date (content otherwise unchanged)."""
+    path = Path(path)
+    with zipfile.ZipFile(path) as archive:
+        entries = [(info, archive.read(info.filename)) for info in archive.infolist()]
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w") as archive:
+        for info, data in entries:
+            if info.filename == "metadata.json":
+                metadata = json.loads(data)
+                metadata["date_saved"] = FIXED_DATE_SAVED
+                data = json.dumps(metadata).encode()
+            fixed = zipfile.ZipInfo(info.filename, date_time=FIXED_ZIP_TIME)
+            fixed.compress_type, fixed.external_attr = info.compress_type, info.external_attr
+            archive.writestr(fixed, data)
+    tmp.replace(path)
+
+
+def canonicalise_onnx(path: Path) -> None:
+    """Rename tf2onnx's counter-numbered nodes, tensors and initializers by graph order, in place.
+
+    tf2onnx numbers generated names from process-global counters, so two exports of the same
+    weights differ in bytes; after this they are identical (the computation is unchanged).
+    """
+    import onnx
+
+    model = onnx.load(str(path))
+    graph = model.graph
+    keep = {v.name for v in graph.input} | {v.name for v in graph.output}
+    initializers = {init.name for init in graph.initializer}
+    mapping: dict[str, str] = {}
+    for node in graph.node:
+        for name in node.input:
+            if name in initializers and name not in mapping:
+                mapping[name] = f"w{len(mapping)}"
+    produced = 0
+    for index, node in enumerate(graph.node):
+        node.name = f"node{index}"
+        for name in node.output:
+            if name not in keep and name not in mapping:
+                mapping[name] = f"t{produced}"
+                produced += 1
+    for node in graph.node:
+        node.input[:] = [mapping.get(name, name) for name in node.input]
+        node.output[:] = [mapping.get(name, name) for name in node.output]
+    for item in list(graph.initializer) + list(graph.value_info):
+        item.name = mapping.get(item.name, item.name)
+    def order(init) -> tuple:
+        renamed = init.name.startswith("w") and init.name[1:].isdigit()
+        return (0, int(init.name[1:]), "") if renamed else (1, 0, init.name)
+
+    ordered = sorted(graph.initializer, key=order)
+    graph.ClearField("initializer")
+    graph.initializer.extend(ordered)
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+
+
 def export_reward_model(model, out_dir: Path, size: tuple[int, int], chosen: dict) -> Path:
     """Write the model files and manifest into ``out_dir`` (replaced atomically as a whole)."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
+    with staged_folder(out_dir) as staging:
         model(np.zeros((1, size[1], size[0], 3), np.float32), training=False)  # build it for export
         model.save(staging / KERAS_FILE)
+        normalise_keras_archive(staging / KERAS_FILE)
         model.export(str(staging / ONNX_FILE), format="onnx", verbose=False)
-        files = {name: {"sha256": sha256(staging / name), "bytes": (staging / name).stat().st_size}
-                 for name in (KERAS_FILE, ONNX_FILE)}
-        manifest = {"files": files, "input": {"width": size[0], "height": size[1], "channels": 3,
-                                              "dtype": "uint8 RGB, resized with PIL bilinear"},
-                    "output": "2 logits; reward = softmax(logits)[1]", "chosen": chosen}
-        atomic_write_bytes(staging / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        staging.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return out_dir
-
-
-def verified_file(model_dir: Path, name: str) -> Path:
-    """Path of ``name`` in ``model_dir`` after checking it against the manifest's sha256."""
-    model_dir = Path(model_dir)
-    try:
-        manifest = json.loads((model_dir / MANIFEST).read_text())
-        expected = manifest["files"][name]["sha256"]
-    except (OSError, ValueError, KeyError) as error:
-        raise RewardModelError(f"{model_dir}: no valid {MANIFEST} entry for {name} ({error})") from None
-    path = model_dir / name
-    if not path.is_file():
-        raise RewardModelError(f"{path}: missing")
-    actual = sha256(path)
-    if actual != expected:
-        raise RewardModelError(f"{path}: sha256 {actual[:12]}... does not match the manifest ({expected[:12]}...);"
-                               " the file is truncated or was modified")
-    return path
+        canonicalise_onnx(staging / ONNX_FILE)
+        write_manifest(staging, [KERAS_FILE, ONNX_FILE],
+                       input={"width": size[0], "height": size[1], "channels": 3,
+                              "dtype": "uint8 RGB, resized with PIL bilinear"},
+                       output="2 logits; reward = softmax(logits)[1]", chosen=chosen)
+    return Path(out_dir)
 
 
 class RewardModel:
@@ -125,25 +150,17 @@ class RewardModel:
         self.model_dir = Path(model_dir)
         if not (self.model_dir / MANIFEST).is_file():
             raise RewardModelError(f"{self.model_dir}: no {MANIFEST}; export the model with the export_reward stage")
+        manifest = read_manifest(self.model_dir, RewardModelError)
         try:
-            manifest = json.loads((self.model_dir / MANIFEST).read_text())
             self.size = (int(manifest["input"]["width"]), int(manifest["input"]["height"]))
         except (ValueError, KeyError, TypeError) as error:
             raise RewardModelError(f"{self.model_dir / MANIFEST}: not a valid manifest ({error})") from None
         self.runtime = runtime
         if runtime == "keras":
-            self._keras = load_keras(verified_file(self.model_dir, KERAS_FILE))
+            self._keras = load_keras(verified_file(self.model_dir, KERAS_FILE, RewardModelError))
         else:
-            import onnxruntime
-
-            options = onnxruntime.SessionOptions()
-            options.intra_op_num_threads = threads
-            options.inter_op_num_threads = 1
-            path = verified_file(self.model_dir, ONNX_FILE)
-            try:
-                self._session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-            except Exception as error:  # onnxruntime raises its own exception types
-                raise RewardModelError(f"{path}: ONNX Runtime cannot load it ({error})") from None
+            path = verified_file(self.model_dir, ONNX_FILE, RewardModelError)
+            self._session = onnx_session(path, threads, RewardModelError)
             self._input = self._session.get_inputs()[0].name
 
     def logits(self, images: np.ndarray) -> np.ndarray:

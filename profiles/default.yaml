@@ -1,5 +1,5 @@
 # The default profile: what `dvc repro` runs (the complete pipeline in <= 2 h on 2 cores).
-# params.yaml is generated from this file (+ an override profile) by `python stages/profile.py NAME`.
+# params.yaml is generated from this file (+ an override profile) by `python stages/use_profile.py NAME`.
 profile: default
 seed: 2021
 
@@ -89,3 +89,42 @@ reward:                    # how the exported reward model runs inside the envir
   runtime: onnx            # onnx (ONNX Runtime, fp32) or keras
   threads: 2
   latency_repeats: 300
+  curve_frames_per_phase: 6  # reward_curve: frames per phase of the scripted episode
+
+env:                       # the Gymnasium env PepperGrabLift-v0
+  max_episode_steps: 50    # the paper: no grasp after 50 actions = failure, new episode
+  success_threshold: 0.9   # episode terminates when the predicted success reaches this
+  reward_camera: [160, 120] # the mouth camera renders the reward frame at the classifier's input size
+
+representations:           # resources of the state representations (stage prepare_representation)
+  pca:                     # pca50: fitted on classifier.train_sessions only
+    width: 160
+    height: 120
+    max_images: 6000
+  embedding:               # embeddings: ImageNet-pretrained encoder (the paper: Keras ResNet50, 2048-d)
+    backbone: efficientnet_lite0   # weights ship in a PyPI wheel; or resnet50 + a local weights file
+    resnet50_weights: null
+    width: 160
+    height: 120
+
+policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x seed
+  algorithms: [ddpg, td3]
+  representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50, rewards15]
+  seeds: [0]
+  timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
+    pixels_320x240: 120
+    pixels_160x120: 200
+    pixels_80x60: 600
+    embeddings: 10000
+    pca50: 10000
+    rewards15: 10000
+  hyperparameters: {}      # overrides of SB3's defaults; {} = SB3 defaults (the paper protocol)
+  n_envs: 2                # environments in parallel processes (gradient_steps=-1 keeps 1 update/transition)
+  replay_buffer_gb: 4      # cap of each replay buffer (the one allowed deviation, for image observations)
+  torch_threads: 2
+
+evaluation:                # deterministic actions in fresh episodes seeded evaluation.seed + k
+  timesteps: 500           # the paper: 10000
+  seed: 100000
+  filmstrip_representations: [rewards15, pca50, pixels_80x60]
+  filmstrip_columns: 6

@@ -1,3 +1,14 @@
 # Paper profile: the paper's exact protocol (10 sessions x 640 images, 10 000 steps, 5 seeds).
 # Overrides profiles/default.yaml; later stages add their paper-protocol values here.
 profile: paper
+policy:
+  seeds: [0, 1, 2, 3, 4]
+  timesteps:
+    pixels_320x240: 10000
+    pixels_160x120: 10000
+    pixels_80x60: 10000
+    embeddings: 10000
+    pca50: 10000
+    rewards15: 10000
+evaluation:
+  timesteps: 10000

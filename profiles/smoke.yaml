@@ -18,3 +18,21 @@ classifier:
   batch_sizes: [8, 16]
 reward:
   latency_repeats: 20
+  curve_frames_per_phase: 2
+env:
+  max_episode_steps: 25
+representations:
+  pca:
+    max_images: 100
+policy:
+  timesteps:
+    pixels_320x240: 100
+    pixels_160x120: 100
+    pixels_80x60: 150
+    embeddings: 200
+    pca50: 200
+    rewards15: 200
+  hyperparameters: {learning_starts: 50, batch_size: 16}
+evaluation:
+  timesteps: 30
+  filmstrip_representations: [rewards15]

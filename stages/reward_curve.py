@@ -19,14 +19,18 @@ def main() -> None:
     params = load_params()
     model = RewardModel(ROOT / "models" / "reward", params.reward.runtime, params.reward.threads)
     with GrabLiftScene(params.scene, params.camera, params.arm, params.grasp) as scene:
-        frames = run_grab_and_lift(scene, params.demo, np.random.default_rng(params.seed))
+        demo = params.demo.model_copy(update={"frames_per_phase": params.reward.curve_frames_per_phase})
+        frames = run_grab_and_lift(scene, demo, np.random.default_rng(params.seed))
     rewards = model(np.stack([frame.image for frame in frames]))
-    rows = ["frame,phase,reward,ground_truth"] + [
-        f"{i},{f.phase},{r:.6f},{int(f.success)}" for i, (f, r) in enumerate(zip(frames, rewards))]
+    # log10 shows the rise before the lift, where the probability is still far below 0.01.
+    rows = ["frame,phase,reward,log10_reward,ground_truth"] + [
+        f"{i},{f.phase},{r:.3e},{np.log10(max(float(r), 1e-30)):.3f},{int(f.success)}"
+        for i, (f, r) in enumerate(zip(frames, rewards))]
     out = ROOT / "reports" / "reward"
     atomic_write_bytes(out / "scripted_episode.csv", ("\n".join(rows) + "\n").encode())
-    write_png(out / "scripted_episode.png", filmstrip(frames, extra=[f"r={r:.4f}" for r in rewards]))
-    print("reward per frame:", " ".join(f"{r:.4f}" for r in rewards))
+    write_png(out / "scripted_episode.png", filmstrip(frames, columns=params.reward.curve_frames_per_phase,
+                                                                 extra=[f"r={r:.1e}" for r in rewards]))
+    print("reward per frame:", " ".join(f"{r:.1e}" for r in rewards))
 
 
 if __name__ == "__main__":

@@ -49,3 +49,51 @@ def smoke_capture(smoke_params, tmp_path_factory):
     for session in range(smoke_params.capture.sessions):
         capture_session(smoke_params, session, root / f"session_{session:02d}")
     return root
+
+
+SIZE = (160, 120)
+SOURCE = (320, 240)
+
+
+@pytest.fixture(scope="session")
+def splits(smoke_capture):
+    from pepperlift.classifier import load_split
+
+    return {"train": load_split(smoke_capture, [0, 1], SOURCE, SIZE), "val": load_split(smoke_capture, [2], SOURCE, SIZE)}
+
+
+@pytest.fixture(scope="session")
+def trained(splits):
+    from pepperlift.classifier import train
+
+    model, history, _ = train(splits["train"], splits["val"], SIZE, epochs=25, batch_size=4, learning_rate=1e-3,
+                              seed=3)
+    return model, history
+
+
+@pytest.fixture(scope="session")
+def exported(trained, tmp_path_factory):
+    """A reward model trained on the smoke capture and exported like the export_reward stage does."""
+    from pepperlift.reward import export_reward_model
+
+    return export_reward_model(trained[0], tmp_path_factory.mktemp("models") / "reward", SIZE, {"config": "test"})
+
+
+@pytest.fixture(scope="session")
+def resources(smoke_capture, smoke_params, tmp_path_factory):
+    """models/representations/<name> for every representation, prepared from the smoke capture."""
+    from pepperlift.representations import REPRESENTATIONS, PrepareInputs, prepare
+
+    root = tmp_path_factory.mktemp("representations")
+    inputs = PrepareInputs(smoke_capture, (0, 1), SOURCE, smoke_params.representations.pca,
+                           smoke_params.representations.embedding, smoke_params.seed)
+    for name in REPRESENTATIONS:
+        prepare(name, inputs, root / name)
+    return root
+
+
+@pytest.fixture(scope="session")
+def env_settings(smoke_params, exported):
+    from pepperlift.env import EnvSettings
+
+    return EnvSettings.from_params(smoke_params, exported)

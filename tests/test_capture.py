@@ -95,7 +95,7 @@ def _stage_copy(tmp_path):
     for name in ("stages", "pepperlift", "profiles"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
     (tmp_path / "reports").mkdir()
-    subprocess.run([sys.executable, "stages/profile.py", "smoke"], cwd=tmp_path, check=True, capture_output=True)
+    subprocess.run([sys.executable, "stages/use_profile.py", "smoke"], cwd=tmp_path, check=True, capture_output=True)
     return tmp_path
 
 

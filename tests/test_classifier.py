@@ -19,23 +19,6 @@ SIZE = (160, 120)
 SOURCE = (320, 240)
 
 
-@pytest.fixture(scope="module")
-def splits(smoke_capture):
-    return {"train": load_split(smoke_capture, [0, 1], SOURCE, SIZE), "val": load_split(smoke_capture, [2], SOURCE, SIZE)}
-
-
-@pytest.fixture(scope="module")
-def trained(splits):
-    model, history, _ = train(splits["train"], splits["val"], SIZE, epochs=25, batch_size=4, learning_rate=1e-3,
-                              seed=3)
-    return model, history
-
-
-@pytest.fixture(scope="module")
-def exported(trained, tmp_path_factory):
-    return export_reward_model(trained[0], tmp_path_factory.mktemp("models") / "reward", SIZE, {"config": "test"})
-
-
 def test_loaded_split_is_preprocessed_and_labelled(splits, smoke_params):
     train_split = splits["train"]
     assert train_split.images.shape[1:] == (120, 160, 3) and train_split.images.dtype == np.uint8

@@ -38,7 +38,7 @@ def test_every_profile_is_valid(profile):
 def test_committed_params_yaml_is_a_generated_profile():
     text = (ROOT / "params.yaml").read_text()
     assert any(text == render_profile(name, ROOT / "profiles") for name in ("smoke", "default", "paper")), (
-        "params.yaml is out of date with profiles/; run `python stages/profile.py default`")
+        "params.yaml is out of date with profiles/; run `python stages/use_profile.py default`")
 
 
 @pytest.mark.parametrize("path, value, key", [
@@ -54,6 +54,23 @@ def test_committed_params_yaml_is_a_generated_profile():
     ("arm.ranges.RHand", [0.5, 0.2], "arm.ranges.RHand"),                # decreasing range
     ("arm.home.RShoulderRoll", 0.5, "arm.home.RShoulderRoll"),                 # outside the joint limit
     ("demo.cube", "green", "demo.cube"),                    # names no cube
+    ("policy.algorithms", ["ddpg", "ppo"], "policy.algorithms"),          # unknown algorithm
+    ("policy.representations", ["pixels_1x1"], "policy.representations"),  # unknown representation
+    ("policy.timesteps.rewards15", 0, "policy.timesteps"),               # zero budget
+    ("policy.timesteps.rewards15", KeyError, "policy.timesteps"),        # no budget for a trained cell
+    ("policy.n_envs", "2", "policy.n_envs"),                             # wrong type
+    ("policy.seeds", [0, -3], "policy.seeds"),                           # negative seed
+    ("policy.hyperparameters", {"learning_rate": "1e-3"}, "policy.hyperparameters"),  # YAML 1.1 string
+    ("policy.hyperparameters", {"batch_szie": 64}, "policy.hyperparameters"),          # typo key
+    ("policy.hyperparameters", {"batch_size": 6.5}, "policy.hyperparameters"),         # float for int
+    ("env.success_threshold", 0, "env.success_threshold"),               # zero
+    ("env.max_episode_steps", -50, "env.max_episode_steps"),             # negative count
+    ("env.reward_camera", [8, 6], "env.reward_camera"),                  # too small
+    ("evaluation.timesteps", 0, "evaluation.timesteps"),                 # zero count
+    ("evaluation.filmstrip_representations", ["pca51"], "evaluation.filmstrip_representations"),
+    ("representations.embedding.backbone", "resnet50", "representations.embedding.resnet50_weights"),
+    ("representations.pca.max_images", 10, "representations.pca.max_images"),
+    ("policy", KeyError, "policy"),                                       # missing section
 ])
 def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
     with pytest.raises(ConfigError) as error:

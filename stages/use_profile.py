@@ -1,4 +1,4 @@
-"""Switch profile: regenerate params.yaml from profiles/ (`python stages/profile.py smoke|default|paper`).
+"""Switch profile: regenerate params.yaml from profiles/ (`python stages/use_profile.py smoke|default|paper`).
 
 `--check NAME` exits non-zero when params.yaml differs from what NAME would generate.
 """
@@ -28,7 +28,7 @@ def main() -> int:
     if args.check:
         current = args.output.read_text() if args.output.exists() else ""
         if current != text:
-            print(f"{args.output} is not the {args.profile} profile; run `python stages/profile.py {args.profile}`",
+            print(f"{args.output} is not the {args.profile} profile; run `python stages/use_profile.py {args.profile}`",
                   file=sys.stderr)
             return 1
         print(f"{args.output} matches profile {args.profile}")

@@ -1,0 +1,119 @@
+"""``PepperGrabLift-v0``: the Gymnasium environment of the grab-and-lift task.
+
+One step = one action: four normalised joint commands (RShoulderPitch, RElbowRoll, RHand,
+RShoulderRoll) in [-1, 1], mapped to target angles within the configured ranges and reached
+at constant speed for ``arm.action_duration`` simulated seconds. The reward is the exported
+reward model's success probability on the mouth-camera frame rendered after the action at
+``env.reward_camera`` (160x120 by default, the classifier's input size). The episode
+terminates when that probability reaches ``env.success_threshold`` and is truncated after
+``env.max_episode_steps`` actions (the paper: 50). ``info`` always carries the predicted
+success and the simulator's ground truth, so evaluation can tell the two apart.
+
+The observation of the bare environment is the reward frame (uint8 HWC); the state
+representations of :mod:`pepperlift.representations` are wrappers around it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from pepperlift.config import ArmConfig, CameraConfig, EnvConfig, GraspConfig, Params, SceneConfig
+from pepperlift.reward import RewardModel
+from pepperlift.scene import GrabLiftScene
+
+ENV_ID = "PepperGrabLift-v0"
+#: The paper's episode limit; profiles set it through ``env.max_episode_steps``.
+PAPER_MAX_EPISODE_STEPS = 50
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """Everything the environment needs (picklable, so subprocess envs can be built from it)."""
+
+    scene: SceneConfig
+    camera: CameraConfig
+    arm: ArmConfig
+    grasp: GraspConfig
+    env: EnvConfig
+    reward_model: Path
+    reward_runtime: str = "onnx"
+    reward_threads: int = 1
+
+    @classmethod
+    def from_params(cls, params: Params, reward_model: Path, reward_threads: int = 1) -> EnvSettings:
+        return cls(params.scene, params.camera, params.arm, params.grasp, params.env, Path(reward_model),
+                   params.reward.runtime, reward_threads)
+
+
+class PepperGrabLiftEnv(gym.Env):
+    """Pepper's right arm, a table and two cubes; reward = predicted probability of a lifted cube."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, settings: EnvSettings, render_mode: str | None = None) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.settings = settings
+        self.render_mode = render_mode
+        self.reward_model = RewardModel(settings.reward_model, settings.reward_runtime, settings.reward_threads)
+        width, height = settings.env.reward_camera
+        self.observation_space = gym.spaces.Box(0, 255, (height, width, 3), np.uint8)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self.scene = GrabLiftScene(settings.scene, settings.camera, settings.arm, settings.grasp)
+        self._frames: dict[tuple[int, int], np.ndarray] = {}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.scene.reset(self.np_random)
+        return self._observe()
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float32)
+        if action.shape != (4,) or not np.all(np.isfinite(action)):
+            raise ValueError(f"action must be 4 finite numbers in [-1, 1], got {action!r}")
+        self.scene.act(action)
+        frame, info = self._observe()
+        reward = info["predicted_success"]
+        return frame, reward, reward >= self.settings.env.success_threshold, False, info
+
+    def camera_frame(self, width: int, height: int) -> np.ndarray:
+        """The mouth camera at (width, height), rendered once per step and reused."""
+        key = (width, height)
+        if key not in self._frames:
+            self._frames[key] = self.scene.render(width, height)
+        return self._frames[key]
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode == "rgb_array":
+            return self.camera_frame(*self.settings.env.reward_camera).copy()
+        return None
+
+    def close(self) -> None:
+        self.scene.close()
+
+    def _observe(self) -> tuple[np.ndarray, dict]:
+        self._frames = {}
+        frame = self.camera_frame(*self.settings.env.reward_camera)
+        predicted = float(self.reward_model(frame))
+        info = {"predicted_success": predicted, "is_success": self.scene.is_success()}
+        return frame, info
+
+
+def register() -> None:
+    """Register ``PepperGrabLift-v0`` (idempotent); the time limit comes through registration."""
+    if ENV_ID not in gym.registry:
+        gym.register(ENV_ID, entry_point=PepperGrabLiftEnv, max_episode_steps=PAPER_MAX_EPISODE_STEPS)
+
+
+def make(settings: EnvSettings, render_mode: str | None = None) -> gym.Env:
+    """``gym.make`` of the registered env with the configured episode limit."""
+    register()
+    return gym.make(ENV_ID, settings=settings, render_mode=render_mode,
+                    max_episode_steps=settings.env.max_episode_steps)
+
+
+register()

@@ -1,0 +1,219 @@
+"""Policy training, saving and safe loading (Stable-Baselines3 DDPG and TD3).
+
+Hyperparameters are SB3's defaults unless a profile overrides them (``policy.hyperparameters``).
+Two settings are ours and documented where they are set:
+
+* the replay buffer is capped at ``replay_buffer_gb`` so image observations fit in memory
+  (SB3's default of 10^6 transitions of 320x240 images would need 460 GB);
+* with ``n_envs`` > 1 parallel environments, ``gradient_steps = -1`` (SB3: "as many gradient
+  steps as environment steps in the rollout"), so each collected transition is followed by one
+  update, exactly as with SB3's single-env default (``train_freq=1``, ``gradient_steps=1``).
+
+Policies are saved as SB3 zips, which contain cloudpickled objects: :func:`load_policy`
+loads one only after its sha256 matches the manifest written next to it by :func:`save_policy`.
+Never load policy files from untrusted sources.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from pepperlift.artifacts import ArtifactError, read_manifest, staged_folder, verified_file, write_manifest
+
+#: Algorithm name -> Stable-Baselines3 class name (resolved lazily; SB3 imports torch).
+ALGORITHMS = {"ddpg": "DDPG", "td3": "TD3"}
+#: The paper trained and tested every policy for 10 000 timesteps.
+PAPER_TIMESTEPS = 10_000
+SB3_DEFAULT_BUFFER = 1_000_000
+POLICY_FILE = "policy.zip"
+
+
+class PolicyError(ArtifactError):
+    """A policy file is missing, tampered with, or does not match what it is loaded for."""
+
+
+def algorithm_class(name: str):
+    import stable_baselines3
+
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; choose one of {sorted(ALGORITHMS)}")
+    return getattr(stable_baselines3, ALGORITHMS[name])
+
+
+@dataclass(frozen=True)
+class TrainSpec:
+    """One cell of the training grid."""
+
+    algorithm: str
+    representation: str
+    seed: int
+    timesteps: int
+    hyperparameters: dict = field(default_factory=dict)
+    n_envs: int = 1
+    replay_buffer_gb: float = 4.0
+    torch_threads: int = 2
+
+    @property
+    def name(self) -> str:
+        return f"{self.algorithm}-{self.representation}-s{self.seed}"
+
+    def deviations(self) -> list[str]:
+        """How this cell differs from the paper's protocol (empty = paper protocol)."""
+        notes = []
+        if self.timesteps != PAPER_TIMESTEPS:
+            notes.append(f"{self.timesteps} training timesteps (paper: {PAPER_TIMESTEPS})")
+        if self.hyperparameters:
+            notes.append("SB3 hyperparameters overridden: " + ", ".join(
+                f"{k}={v}" for k, v in sorted(self.hyperparameters.items())))
+        return notes
+
+
+def buffer_size(observation_space, cap_gb: float, requested: int = SB3_DEFAULT_BUFFER) -> int:
+    """Transitions that fit in ``cap_gb`` (observation and next observation stored per transition)."""
+    per_transition = 2 * int(np.prod(observation_space.shape)) * observation_space.dtype.itemsize + 64
+    return int(max(1, min(requested, cap_gb * 1e9 // per_transition)))
+
+
+def build_env(settings, representation: str, resource: Path):
+    """The registered env wrapped in one representation (module-level: picklable for subprocesses)."""
+    from pepperlift.env import make
+    from pepperlift.representations import wrap
+
+    return wrap(make(settings), representation, resource)
+
+
+def make_vec_env(settings, representation: str, resource: Path, n_envs: int, seed: int):
+    """``n_envs`` envs (in subprocesses when > 1), seeded ``seed, seed + 1, ...`` at their first reset."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    factory = partial(build_env, settings, representation, Path(resource))
+    vec = DummyVecEnv([factory]) if n_envs == 1 else SubprocVecEnv([factory] * n_envs, start_method="spawn")
+    vec.seed(seed)
+    return vec
+
+
+class EpisodeLog:
+    """Per-episode return, length, predicted and ground-truth success, from vec-env step results."""
+
+    def __init__(self, n_envs: int, threshold: float) -> None:
+        self.threshold = threshold
+        self.episodes: list[dict] = []
+        self._open = [self._blank() for _ in range(n_envs)]
+
+    @staticmethod
+    def _blank() -> dict:
+        return {"reward": 0.0, "length": 0, "gt_success": False, "final_predicted": 0.0}
+
+    def update(self, rewards, dones, infos, timesteps: int) -> list[dict]:
+        """Add one vec-env step; return the episodes that ended in it."""
+        ended = []
+        for i, (reward, done, info) in enumerate(zip(rewards, dones, infos)):
+            episode = self._open[i]
+            episode["reward"] += float(reward)
+            episode["length"] += 1
+            episode["gt_success"] |= bool(info["is_success"])
+            episode["final_predicted"] = float(info["predicted_success"])
+            if done:
+                episode.update(predicted_success=episode["final_predicted"] >= self.threshold,
+                               timesteps=timesteps, episode=len(self.episodes))
+                self.episodes.append(episode)
+                ended.append(episode)
+                self._open[i] = self._blank()
+        return ended
+
+
+def _callback(log: EpisodeLog, live, progress: Callable[[str], None] | None):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Log(BaseCallback):
+        def _on_step(self) -> bool:
+            for episode in log.update(self.locals["rewards"], self.locals["dones"], self.locals["infos"],
+                                      self.num_timesteps):
+                if live is not None:
+                    live.log_metric("timesteps", episode["timesteps"])
+                    live.log_metric("train/episode_reward", round(episode["reward"], 6))
+                    live.log_metric("train/episode_length", episode["length"])
+                    live.log_metric("train/predicted_success", int(episode["predicted_success"]))
+                    live.log_metric("train/gt_success", int(episode["gt_success"]))
+                    live.next_step()
+                if progress is not None and len(log.episodes) % 20 == 0:
+                    progress(f"{self.num_timesteps} steps, {len(log.episodes)} episodes")
+            return True
+
+    return _Log()
+
+
+def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
+                 progress: Callable[[str], None] | None = None):
+    """Train one cell; return (model, EpisodeLog, summary dict)."""
+    import torch
+
+    from pepperlift.representations import get
+
+    torch.set_num_threads(spec.torch_threads)
+    representation = get(spec.representation)
+    build_env(settings, spec.representation, resource).close()  # bad models fail here, with a clear error
+    env = make_vec_env(settings, spec.representation, resource, spec.n_envs, spec.seed)
+    try:
+        kwargs = dict(spec.hyperparameters)
+        kwargs["buffer_size"] = buffer_size(env.observation_space, spec.replay_buffer_gb,
+                                            int(kwargs.get("buffer_size", SB3_DEFAULT_BUFFER)))
+        if spec.n_envs > 1 and "gradient_steps" not in kwargs:
+            kwargs["gradient_steps"] = -1  # one update per collected transition, as SB3's 1-env default
+        model = algorithm_class(spec.algorithm)(representation.policy, env, seed=spec.seed, verbose=0,
+                                                device="cpu", **kwargs)
+        log = EpisodeLog(spec.n_envs, settings.env.success_threshold)
+        start = time.perf_counter()
+        model.learn(total_timesteps=spec.timesteps, callback=_callback(log, live, progress))
+        seconds = time.perf_counter() - start
+    finally:
+        env.close()
+    episodes = log.episodes
+    summary = {
+        "cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation, "seed": spec.seed,
+        "timesteps": int(model.num_timesteps), "train_seconds": round(seconds, 1),
+        "seconds_per_step": round(seconds / max(1, model.num_timesteps), 4),
+        "episodes": len(episodes), "buffer_size": kwargs["buffer_size"],
+        "hyperparameters": {k: v for k, v in kwargs.items()},
+        "paper_protocol": not spec.deviations(), "deviations": spec.deviations(),
+        "mean_episode_reward": _mean([e["reward"] for e in episodes]),
+        "predicted_success_rate": _mean([float(e["predicted_success"]) for e in episodes]),
+        "gt_success_rate": _mean([float(e["gt_success"]) for e in episodes]),
+        "mean_episode_length": _mean([e["length"] for e in episodes]),
+    }
+    return model, log, summary
+
+
+def _mean(values) -> float:
+    return round(float(np.mean(values)), 6) if len(values) else 0.0
+
+
+def save_policy(model, out_dir: Path, spec: TrainSpec, extra_files: dict[str, bytes] | None = None) -> Path:
+    """Write ``policy.zip`` (+ extra files) and a sha256 manifest into ``out_dir``, atomically."""
+    with staged_folder(out_dir) as staging:
+        model.save(staging / POLICY_FILE)
+        for name, data in (extra_files or {}).items():
+            (staging / name).write_bytes(data)
+        write_manifest(staging, [POLICY_FILE, *(extra_files or {})], algorithm=spec.algorithm,
+                       representation=spec.representation, seed=spec.seed, timesteps=spec.timesteps)
+    return Path(out_dir)
+
+
+def load_policy(folder: Path, env=None):
+    """Load a policy saved by :func:`save_policy`, after checking its sha256 (SB3 zips hold pickles)."""
+    folder = Path(folder)
+    manifest = read_manifest(folder, PolicyError)
+    algorithm = manifest.get("algorithm")
+    if algorithm not in ALGORITHMS:
+        raise PolicyError(f"{folder}: manifest names unknown algorithm {algorithm!r}")
+    path = verified_file(folder, POLICY_FILE, PolicyError)
+    try:
+        return algorithm_class(algorithm).load(path, env=env, device="cpu"), manifest
+    except Exception as error:  # SB3/zipfile/torch raise many kinds
+        raise PolicyError(f"{path}: cannot be loaded as an SB3 {ALGORITHMS[algorithm]} policy ({error})") from None

@@ -1,0 +1,158 @@
+"""The results report: the paper's Table 1 beside ours, plots, and episode filmstrips."""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image
+
+from pepperlift.sheets import SUCCESS_COLOUR, captioned_grid
+
+#: The paper's Table 1 ("Best policy learning results", best of five runs):
+#: representation -> algorithm -> (Avg. Reward, Avg. Task Success %).
+PAPER_TABLE = {
+    "pixels_320x240": {"ddpg": (2.000, 76.60), "td3": (2.100, 78.11)},
+    "pixels_160x120": {"ddpg": (2.500, 80.09), "td3": (1.800, 78.34)},
+    "pixels_80x60": {"ddpg": (1.600, 28.40), "td3": (2.500, 88.04)},
+    "embeddings": {"ddpg": (0.003, 2.7e-5), "td3": (0.001, 1.8e-4)},
+    "pca50": {"ddpg": (1.900, 11.33), "td3": (1.000, 57.80)},
+    "rewards15": {"ddpg": (1.834, 97.04), "td3": (2.326, 96.78)},
+}
+PAPER_LABELS = {"pixels_320x240": "Pixels 320x240", "pixels_160x120": "Pixels 160x120",
+                "pixels_80x60": "Pixels 80x60", "embeddings": "Image embeddings", "pca50": "PCA-based images",
+                "rewards15": "Last 15 rewards"}
+FIGURES = ("avg_reward", "avg_task_success_pct", "gt_success_rate", "predicted_success_rate", "disagreement_rate",
+           "mean_episode_length")
+
+
+def _stats(values: list[float]) -> dict:
+    return {"mean": round(float(np.mean(values)), 6), "std": round(float(np.std(values)), 6),
+            "min": round(float(np.min(values)), 6), "max": round(float(np.max(values)), 6)}
+
+
+def aggregate(evaluations: list[dict], algorithms, representations) -> dict:
+    """Per (representation, algorithm): mean/std over seeds, the best run, the paper's figures."""
+    cells = {}
+    for rep in representations:
+        for algo in algorithms:
+            runs = sorted((e for e in evaluations if e["representation"] == rep and e["algorithm"] == algo),
+                          key=lambda e: e["seed"])
+            if not runs:
+                raise ValueError(f"no evaluation for {algo} x {rep}")
+            best = max(runs, key=lambda e: (e["avg_task_success_pct"], e["avg_reward"], -e["seed"]))
+            paper = PAPER_TABLE.get(rep, {}).get(algo)
+            cells[f"{algo}-{rep}"] = {
+                "algorithm": algo, "representation": rep, "seeds": [e["seed"] for e in runs],
+                "train_timesteps": sorted({e["train_timesteps"] for e in runs}),
+                "paper_protocol": all(e["paper_protocol"] for e in runs),
+                "deviations": sorted({d for e in runs for d in e["deviations"]}),
+                "test_episodes": [e["episodes"] for e in runs],
+                **{figure: _stats([e[figure] for e in runs]) for figure in FIGURES},
+                "best": {"seed": best["seed"], **{figure: best[figure] for figure in FIGURES}},
+                "paper": ({"avg_reward": paper[0], "avg_task_success_pct": paper[1]} if paper else None),
+            }
+    return cells
+
+
+def _fmt(value: float) -> str:
+    if value == 0:
+        return "0"
+    if abs(value) < 0.01:
+        return f"{value:.1e}"
+    return f"{value:.3f}" if abs(value) < 10 else f"{value:.2f}"
+
+
+def table_markdown(cells: dict, algorithms, representations) -> str:
+    """Rows = representation; per algorithm: ours (best run, then mean ± std over seeds) beside the paper."""
+    header = ["State representation"]
+    for algo in algorithms:
+        name = algo.upper()
+        header += [f"{name} avg. reward", f"{name} paper", f"{name} avg. task success %", f"{name} paper",
+                   f"{name} GT success rate"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for rep in representations:
+        row = [PAPER_LABELS.get(rep, rep)]
+        for algo in algorithms:
+            cell = cells[f"{algo}-{rep}"]
+            mark = "" if cell["paper_protocol"] else " †"
+            paper = cell["paper"] or {}
+            for figure in ("avg_reward", "avg_task_success_pct", "gt_success_rate"):
+                stats = cell[figure]
+                row.append(f"{_fmt(cell['best'][figure])} ({_fmt(stats['mean'])} ± {_fmt(stats['std'])}){mark}")
+                if figure in ("avg_reward", "avg_task_success_pct"):
+                    row.append(_fmt(paper[figure]) if figure in paper else "–")
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def filmstrip(frames: list[np.ndarray], rewards: list[float], gt: list[bool], columns: int,
+              title: str) -> Image.Image:
+    """One test episode: each frame captioned with its step and predicted reward (the paper's Figs. 3-4)."""
+    tiles = [(frames[0], f"{title} start", (60, 60, 60))]
+    for step, (frame, reward, success) in enumerate(zip(frames[1:], rewards, gt), start=1):
+        tiles.append((frame, f"{step:02d} r={reward:.4f}{' GT' if success else ''}",
+                      SUCCESS_COLOUR if success else (60, 60, 60)))
+    return captioned_grid(tiles, columns, caption_height=14, text_offset=(3, 1))
+
+
+def success_plot(cells: dict, algorithms, representations, path) -> None:
+    """Bars: average task success (%) and ground-truth success (%) by representation, error bars = std over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    x = np.arange(len(representations))
+    width = 0.8 / len(algorithms)
+    for ax, figure_name, title, scale in ((axes[0], "avg_task_success_pct", "Avg. task success (%)", 1.0),
+                                          (axes[1], "gt_success_rate", "Ground-truth success (%)", 100.0)):
+        for i, algo in enumerate(algorithms):
+            means = [cells[f"{algo}-{r}"][figure_name]["mean"] * scale for r in representations]
+            stds = [cells[f"{algo}-{r}"][figure_name]["std"] * scale for r in representations]
+            ax.bar(x + i * width, means, width, yerr=stds, capsize=3, label=algo.upper())
+        ax.set_xticks(x + width * (len(algorithms) - 1) / 2, representations, rotation=30, ha="right")
+        ax.set_title(title)
+        ax.set_ylim(0, 100)
+    axes[0].legend()
+    figure.tight_layout()
+    _save(figure, path)
+
+
+def curves_plot(curves: dict[str, dict[str, list[tuple[int, float]]]], representations, path, title: str,
+                xlabel: str) -> None:
+    """One panel per representation: episode reward against ``xlabel`` for each algorithm (Fig. 2)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = 3
+    rows = -(-len(representations) // columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(12, 3.2 * rows), squeeze=False)
+    for ax, rep in zip(axes.flat, representations):
+        for algo, points in sorted(curves.get(rep, {}).items()):
+            if points:
+                xs, ys = zip(*points)
+                ax.plot(xs, ys, label=algo, linewidth=1)
+        ax.set_title(rep)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("episode reward")
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(representations):]:
+        ax.axis("off")
+    figure.suptitle(title)
+    figure.tight_layout()
+    _save(figure, path)
+
+
+def _save(figure, path) -> None:
+    import io
+
+    import matplotlib.pyplot as plt
+
+    from pepperlift.io import atomic_write_bytes
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=80, metadata={"Software": None})
+    plt.close(figure)
+    atomic_write_bytes(path, buffer.getvalue())

@@ -1,0 +1,51 @@
+"""Stage evaluate_policy (a DVC matrix cell): test one trained policy with deterministic actions.
+
+Writes metrics/eval/<cell>.json (the Table 1 figures, ground truth beside them) and
+reports/eval/<cell>.csv (one row per test episode, for dvc plots).
+"""
+
+from __future__ import annotations
+
+import sys
+
+from common import ROOT, exit_cleanly_on_sigterm, load_params
+from pepperlift.artifacts import ArtifactError
+from pepperlift.env import EnvSettings
+from pepperlift.evaluation import episodes_csv, evaluate, summarize
+from pepperlift.io import atomic_write_bytes, write_json
+from pepperlift.policy import build_env, load_policy
+from train_policy import parse_cell
+
+
+def main() -> None:
+    params = load_params()
+    spec = parse_cell(params)
+    exit_cleanly_on_sigterm()
+    import torch
+
+    torch.set_num_threads(params.policy.torch_threads)
+    settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
+    try:
+        model, manifest = load_policy(ROOT / "models" / "policies" / spec.name)
+        if (manifest["representation"], manifest["seed"]) != (spec.representation, spec.seed):
+            raise ArtifactError(f"models/policies/{spec.name}: manifest says {manifest['representation']} "
+                                f"seed {manifest['seed']}")
+        env = build_env(settings, spec.representation, ROOT / "models" / "representations" / spec.representation)
+    except ArtifactError as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    try:
+        episodes = evaluate(model, env, params.evaluation.timesteps, params.evaluation.seed)
+    finally:
+        env.close()
+    summary = {"cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation,
+               "seed": spec.seed, "train_timesteps": manifest["timesteps"],
+               "paper_protocol": not spec.deviations(), "deviations": spec.deviations(), **summarize(episodes)}
+    atomic_write_bytes(ROOT / "reports" / "eval" / f"{spec.name}.csv", episodes_csv(episodes))
+    write_json(ROOT / "metrics" / "eval" / f"{spec.name}.json", summary)
+    print(f"{spec.name}: avg reward {summary['avg_reward']:.3f}, avg task success {summary['avg_task_success_pct']:.2f} %,"
+          f" GT success {summary['gt_success_rate']:.3f} over {summary['episodes']} episodes")
+
+
+if __name__ == "__main__":
+    main()

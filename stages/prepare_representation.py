@@ -1,0 +1,41 @@
+"""Stage prepare_representation (a DVC matrix cell): build models/representations/<name>/.
+
+pca50 fits its PCA on the classifier's training sessions only; embeddings exports the
+ImageNet encoder to ONNX; the other representations need no resource and get a folder with
+only a manifest, so each training cell depends on exactly its own representation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from common import ROOT, exit_cleanly_on_sigterm, load_params
+from pepperlift.artifacts import ArtifactError
+from pepperlift.classifier import DatasetError
+from pepperlift.representations import PrepareInputs, prepare
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--name", required=True, help="a representation listed in policy.representations")
+    args = parser.parse_args()
+    params = load_params()
+    if args.name not in params.policy.representations:
+        print(f"error: --name {args.name!r} is not in policy.representations {list(params.policy.representations)}",
+              file=sys.stderr)
+        raise SystemExit(2)
+    exit_cleanly_on_sigterm()
+    inputs = PrepareInputs(ROOT / "data" / "capture", params.classifier.train_sessions,
+                           (params.camera.width, params.camera.height), params.representations.pca,
+                           params.representations.embedding, params.seed)
+    try:
+        manifest = prepare(args.name, inputs, ROOT / "models" / "representations" / args.name)
+    except (DatasetError, ArtifactError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(f"{args.name}: {sorted(manifest['files']) or 'no resource files'}")
+
+
+if __name__ == "__main__":
+    main()

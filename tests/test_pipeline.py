@@ -1,0 +1,379 @@
+"""The CI reproducibility checks: the smoke pipeline through DVC in a temporary copy of the repository.
+
+The checks run in file order on one copy: full repro, no-op repro, metrics, outputs, targeted
+re-runs after param changes, bad input, faults, and a rebuild from scratch. Each check's time is
+printed by pytest's ``--durations`` (the README test command passes it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import ROOT
+
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
+CELL = "ddpg-rewards15-s0"
+CELL_ARGS = ["--algo", "ddpg", "--representation", "rewards15", "--seed", "0"]
+
+
+def run(repo: Path, *args: str, timeout: int = 3600, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run(list(args), cwd=repo, env=ENV, stdin=subprocess.DEVNULL, capture_output=True,
+                            text=True, timeout=timeout)
+    if check and result.returncode != 0:
+        raise AssertionError(f"{' '.join(args)} failed ({result.returncode}):\n{result.stdout[-3000:]}\n"
+                             f"{result.stderr[-3000:]}")
+    return result
+
+
+def dvc(repo: Path, *args: str, **kwargs) -> subprocess.CompletedProcess:
+    return run(repo, str(BIN / "dvc"), *args, **kwargs)
+
+
+def ran(result: subprocess.CompletedProcess) -> set[str]:
+    """Stages that `dvc repro` actually ran (not skipped, not restored from the run cache)."""
+    return set(re.findall(r"^Running stage '([^']+)'", result.stdout, re.MULTILINE))
+
+
+def ran_or_restored(result: subprocess.CompletedProcess) -> set[str]:
+    """Stages that ran, or whose locked outputs DVC checked out of its cache instead of running them."""
+    return ran(result) | set(re.findall(r"^Stage '([^']+)' is cached - skipping run", result.stdout, re.MULTILINE))
+
+
+def stage_names(repo: Path) -> set[str]:
+    return set(dvc(repo, "stage", "list", "--name-only").stdout.split())
+
+
+def tree_hashes(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def snapshot(repo: Path) -> dict[str, str]:
+    return {name: hashlib.sha256(str(sorted(tree_hashes(repo / name).items())).encode()).hexdigest()
+            for name in ("data", "models", "metrics", "reports")} | {
+        "dvc.lock": hashlib.sha256((repo / "dvc.lock").read_bytes()).hexdigest()}
+
+
+def run_cache_entries(repo: Path) -> int:
+    runs = repo / ".dvc" / "cache" / "runs"
+    return sum(1 for p in runs.rglob("*") if p.is_file()) if runs.exists() else 0
+
+
+def edit_params(repo: Path, path: str, value) -> None:
+    data = yaml.safe_load((repo / "params.yaml").read_text())
+    *parents, leaf = path.split(".")
+    node = data
+    for part in parents:
+        node = node[part]
+    if value is KeyError:
+        del node[leaf]
+    else:
+        node[leaf] = value
+    (repo / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory):
+    """A fresh copy of the repository (tracked and unignored files), on the smoke profile, reproduced."""
+    root = tmp_path_factory.mktemp("pipeline") / "repo"
+    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, check=True).stdout.decode().split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file():
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, root / name)
+    run(root, "git", "init", "-q")
+    run(root, sys.executable, "stages/use_profile.py", "smoke")
+    run(root, "git", "add", "-A")
+    run(root, "git", "-c", "user.name=ci", "-c", "user.email=ci@localhost", "commit", "-q", "-m", "smoke copy")
+    start = time.perf_counter()
+    first = dvc(root, "repro")
+    print(f"\nfull smoke `dvc repro`: {time.perf_counter() - start:.0f} s", file=sys.stderr)
+    return {"root": root, "first": first}
+
+
+def test_repro_runs_every_stage_and_leaves_a_clean_status(repo):
+    root = repo["root"]
+    assert ran(repo["first"]) == stage_names(root)
+    assert "up to date" in dvc(root, "status").stdout
+
+
+def test_second_repro_runs_no_stage(repo):
+    assert ran(dvc(repo["root"], "repro")) == set()
+
+
+def test_metrics_show_lists_every_metric_with_finite_values(repo):
+    root = repo["root"]
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    cells = [f"{a}-{r}-s{s}" for a in params["policy"]["algorithms"] for r in params["policy"]["representations"]
+             for s in params["policy"]["seeds"]]
+    shown = json.loads(dvc(root, "metrics", "show", "--json").stdout)
+    files = {name for workspace in shown.values() for name in workspace["data"]}
+    expected = {"metrics/capture.json", "metrics/grasp_demo.json", "metrics/reward_model.json", "metrics/results.json",
+                *(f"metrics/policies/{c}.json" for c in cells), *(f"metrics/eval/{c}.json" for c in cells)}
+    assert expected <= files, expected - files
+
+    def finite(value):
+        if isinstance(value, float):
+            assert math.isfinite(value)
+        elif isinstance(value, dict):
+            for item in value.values():
+                finite(item)
+        elif isinstance(value, list):
+            for item in value:
+                finite(item)
+
+    for workspace in shown.values():
+        for name, entry in workspace["data"].items():
+            assert "error" not in entry, (name, entry)
+            finite(entry["data"])
+
+
+def test_results_have_the_full_schema_and_the_report_every_cell(repo):
+    from pepperlift.report import FIGURES, PAPER_LABELS
+
+    root = repo["root"]
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    results = json.loads((root / "metrics" / "results.json").read_text())
+    report = (root / "reports" / "results.md").read_text()
+    for rep in params["policy"]["representations"]:
+        assert f"| {PAPER_LABELS[rep]} |" in report
+        for algo in params["policy"]["algorithms"]:
+            cell = results["cells"][f"{algo}-{rep}"]
+            for figure in FIGURES:
+                assert set(cell[figure]) == {"mean", "std", "min", "max"} and figure in cell["best"]
+            assert cell["paper"] is not None and cell["paper_protocol"] is False and cell["deviations"]
+    for algo in params["policy"]["algorithms"]:
+        assert f"{algo.upper()} avg. task success %" in report
+    assert "†" in report  # smoke cells are all off the paper protocol, and marked
+    for name in ("training_curves.png", "test_curves.png", "success_by_representation.png"):
+        assert (root / "reports" / "results" / name).stat().st_size > 1000
+    for rep in params["evaluation"]["filmstrip_representations"]:
+        assert (root / "reports" / "filmstrips" / f"{rep}.png").is_file()
+
+
+def test_every_trained_policy_loads_and_acts(repo):
+    from pepperlift.env import EnvSettings
+    from pepperlift.config import parse_params
+    from pepperlift.policy import build_env, load_policy
+
+    root = repo["root"]
+    params = parse_params(yaml.safe_load((root / "params.yaml").read_text()))
+    settings = EnvSettings.from_params(params, root / "models" / "reward")
+    for folder in sorted((root / "models" / "policies").iterdir()):
+        model, manifest = load_policy(folder)
+        env = build_env(settings, manifest["representation"], root / "models" / "representations" /
+                        manifest["representation"])
+        try:
+            observation, _ = env.reset(seed=0)
+            action, _ = model.predict(observation, deterministic=True)
+            assert env.action_space.contains(np.asarray(action, np.float32)), folder.name
+            env.step(action)
+        finally:
+            env.close()
+
+
+def test_an_evaluation_param_reruns_only_evaluation_and_report(repo):
+    root = repo["root"]
+    edit_params(root, "evaluation.timesteps", 40)
+    reran = ran(dvc(root, "repro"))
+    expected = {s for s in stage_names(root) if s.startswith("evaluate_policy@")} | {"report"}
+    assert reran == expected
+
+
+def test_a_pca_param_reruns_only_the_pca_cells(repo):
+    root = repo["root"]
+    edit_params(root, "representations.pca.width", 80)
+    edit_params(root, "representations.pca.height", 60)
+    reran = ran(dvc(root, "repro"))
+    names = stage_names(root)
+    expected = ({s for s in names if s.startswith("prepare_representation@")}
+                | {s for s in names if s.startswith(("train_policy@", "evaluate_policy@")) and "-pca50-" in s}
+                | {"report"})
+    assert reran == expected  # the other representations' folders came out identical: no retraining
+
+
+def test_a_reward_export_param_reruns_only_the_export(repo):
+    root = repo["root"]
+    edit_params(root, "reward.latency_repeats", 7)
+    assert ran(dvc(root, "repro")) == {"export_reward"}  # the re-export is byte-identical
+    assert "up to date" in dvc(root, "status").stdout
+
+
+BAD_PARAMS = [
+    ("policy.n_envs", "2", "policy.n_envs", ["stages/train_policy.py", *CELL_ARGS]),                   # wrong type
+    ("evaluation.timesteps", 0, "evaluation.timesteps", ["stages/evaluate_policy.py", *CELL_ARGS]),    # zero
+    ("capture.sessions", -3, "capture.sessions", ["stages/capture.py"]),                                # negative
+    ("policy.algorithms", ["ddpg", "ppo"], "policy.algorithms", ["stages/report.py"]),                  # unknown
+    ("policy.representations", ["pixels_1x1"], "policy.representations",
+     ["stages/prepare_representation.py", "--name", "pixels_1x1"]),
+    ("policy.hyperparameters", {"learning_rate": "1e-3"}, "policy.hyperparameters",                    # YAML 1.1
+     ["stages/train_policy.py", *CELL_ARGS]),
+    ("evaluation.timestep", 30, "evaluation.timestep", ["stages/evaluate_policy.py", *CELL_ARGS]),     # typo key
+    ("env", KeyError, "env", ["stages/train_policy.py", *CELL_ARGS]),                                  # missing
+]
+
+
+@pytest.mark.parametrize("path, value, key, command", BAD_PARAMS, ids=[case[0] for case in BAD_PARAMS])
+def test_bad_params_fail_naming_the_key_before_any_side_effect(repo, path, value, key, command):
+    root = repo["root"]
+    original = (root / "params.yaml").read_text()
+    before = snapshot(root)
+    try:
+        edit_params(root, path, value)
+        result = run(root, sys.executable, *command, check=False, timeout=300)
+    finally:
+        (root / "params.yaml").write_text(original)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert f"params.yaml: {key}" in result.stderr
+    assert snapshot(root) == before
+
+
+def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(repo):
+    root = repo["root"]
+    original, lock = (root / "params.yaml").read_text(), (root / "dvc.lock").read_bytes()
+    runs = run_cache_entries(root)
+    backup = root.parent / "backup"
+    for name in ("metrics", "reports"):  # DVC clears a stage's outputs before it runs the stage
+        shutil.copytree(root / name, backup / name)
+    try:
+        edit_params(root, "policy.n_envs", "two")
+        result = dvc(root, "repro", check=False)
+    finally:
+        (root / "params.yaml").write_text(original)
+        for name in ("metrics", "reports"):
+            shutil.rmtree(root / name)
+            shutil.copytree(backup / name, root / name)
+        shutil.rmtree(backup)
+    assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
+    assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
+    dvc(root, "checkout")
+    assert "up to date" in dvc(root, "status").stdout
+
+
+def _cell_outputs(root: Path) -> list[Path]:
+    return [root / "models" / "policies" / CELL, root / "reports" / "policies" / CELL,
+            root / "metrics" / "policies" / f"{CELL}.json"]
+
+
+def _env_workers(pid: int) -> list[str]:
+    """PIDs of the stage's spawned environment processes."""
+    result = subprocess.run(["pgrep", "-P", str(pid), "-f", "spawn_main"], capture_output=True, text=True)
+    return result.stdout.split()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
+    root = repo["root"]
+    episodes = (root / "models" / "policies" / CELL / "episodes.csv").read_text()
+    process = subprocess.Popen([sys.executable, "stages/train_policy.py", *CELL_ARGS], cwd=root, env=ENV,
+                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               start_new_session=True)
+    deadline = time.time() + 180
+    while len(_env_workers(process.pid)) < 2 and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(2)  # the subprocess envs are up: training is under way
+    assert process.poll() is None, "training ended before it could be interrupted"
+    os.killpg(process.pid, signum) if signum == signal.SIGINT else os.kill(process.pid, signum)
+    output = process.communicate(timeout=120)[0].decode()
+    assert process.returncode != 0, output[-2000:]
+    assert not any(path.exists() for path in _cell_outputs(root)), output[-2000:]
+    assert not list((root / "reports" / "policies").glob(".*")) and not list((root / "models" / "policies").glob(".*"))
+    time.sleep(1)
+    assert _env_workers(process.pid) == []
+    # The locked outputs are still in DVC's cache, so `dvc repro` checks them out instead of retraining.
+    assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
+    assert all(path.exists() for path in _cell_outputs(root))
+    assert "up to date" in dvc(root, "status").stdout
+    if signum == signal.SIGINT:  # really retrain once: same seed, same machine -> the same episodes (2 envs)
+        assert ran(dvc(root, "repro", "--force", "--single-item", f"train_policy@{CELL[:-3]}-0"))
+        assert (root / "models" / "policies" / CELL / "episodes.csv").read_text() == episodes
+        dvc(root, "repro")  # policy.zip's own zip timestamps differ, so its evaluation and the report re-run
+        assert "up to date" in dvc(root, "status").stdout
+
+
+def test_failure_after_partial_outputs_leaves_nothing(repo):
+    root = repo["root"]
+    metrics = root / "metrics" / "policies" / f"{CELL}.json"
+    metrics.unlink()
+    metrics.mkdir()  # the last write of the stage (its metrics) will fail
+    try:
+        result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=600)
+        assert result.returncode != 0
+        assert not (root / "models" / "policies" / CELL).exists() and not (root / "reports" / "policies" / CELL).exists()
+    finally:
+        metrics.rmdir()
+    assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
+    assert "up to date" in dvc(root, "status").stdout
+
+
+def _damage(path: Path) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+def test_truncated_policy_zip_is_a_clear_error_without_metrics(repo):
+    root = repo["root"]
+    _damage(root / "models" / "policies" / CELL / "policy.zip")
+    (root / "metrics" / "eval" / f"{CELL}.json").unlink()
+    result = run(root, sys.executable, "stages/evaluate_policy.py", *CELL_ARGS, check=False, timeout=300)
+    assert result.returncode == 2 and "policy.zip: sha256" in result.stderr and "does not match" in result.stderr
+    assert not (root / "metrics" / "eval" / f"{CELL}.json").exists()
+    dvc(root, "checkout", "--force")
+    assert ran_or_restored(dvc(root, "repro")) == {f"evaluate_policy@{CELL[:-3]}-0"}
+    assert (root / "metrics" / "eval" / f"{CELL}.json").is_file()
+
+
+@pytest.mark.parametrize("damage", ["truncate", "random"])
+def test_damaged_reward_model_is_a_clear_error_without_outputs(repo, damage):
+    root = repo["root"]
+    path = root / "models" / "reward" / "reward.onnx"
+    if damage == "truncate":
+        _damage(path)
+    else:
+        path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
+    result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
+    assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
+    assert not any(path.exists() for path in _cell_outputs(root))
+    dvc(root, "checkout", "--force")
+    assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
+    assert "up to date" in dvc(root, "status").stdout
+
+
+def test_truncated_image_is_a_clear_error_listing_the_file(repo):
+    root = repo["root"]
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    image = sorted((root / "data" / "capture" / "session_00" / "success").glob("*.png"))[0]
+    _damage(image)
+    epochs, batch = params["classifier"]["epochs"][0], params["classifier"]["batch_sizes"][0]
+    result = run(root, sys.executable, "stages/train_classifier.py", "--epochs", str(epochs), "--batch-size",
+                 str(batch), check=False, timeout=300)
+    assert result.returncode == 2 and image.name in result.stderr
+    dvc(root, "checkout", "--force")
+    assert "up to date" in dvc(root, "status").stdout
+
+
+def test_rebuild_from_scratch_restores_identical_images(repo):
+    root = repo["root"]
+    images = tree_hashes(root / "data" / "capture")
+    shutil.rmtree(root / "data")
+    (root / "dvc.lock").unlink()
+    shutil.rmtree(root / ".dvc" / "cache")
+    result = dvc(root, "repro", "capture")
+    assert "capture" in ran(result)
+    assert tree_hashes(root / "data" / "capture") == images

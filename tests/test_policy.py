@@ -1,0 +1,96 @@
+"""Policy training, saving and safe loading (the full grid runs in test_pipeline through DVC)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from pepperlift.policy import (PAPER_TIMESTEPS, EpisodeLog, PolicyError, TrainSpec, build_env, buffer_size,
+                               load_policy, save_policy, train_policy)
+
+QUICK = {"learning_starts": 40, "batch_size": 16}
+
+
+@pytest.fixture(scope="module")
+def policy_run(env_settings, resources, tmp_path_factory):
+    spec = TrainSpec("td3", "rewards15", 3, 120, QUICK, n_envs=1)
+    model, log, summary = train_policy(spec, env_settings, resources / "rewards15")
+    folder = save_policy(model, tmp_path_factory.mktemp("policies") / spec.name, spec)
+    return spec, model, log, summary, folder
+
+
+def test_training_logs_every_episode_and_reports_deviations(policy_run, env_settings):
+    spec, model, log, summary, _ = policy_run
+    assert summary["timesteps"] == 120 and model.num_timesteps == 120
+    assert sum(e["length"] for e in log.episodes) <= 120 and summary["episodes"] == len(log.episodes) >= 1
+    assert summary["paper_protocol"] is False
+    assert summary["deviations"][0] == f"120 training timesteps (paper: {PAPER_TIMESTEPS})"
+    assert "batch_size=16" in summary["deviations"][1]
+
+
+def test_saved_policy_loads_and_acts_like_the_trained_one(policy_run, env_settings, resources):
+    spec, model, _, _, folder = policy_run
+    loaded, manifest = load_policy(folder)
+    assert manifest["algorithm"] == "td3" and manifest["representation"] == "rewards15"
+    env = build_env(env_settings, "rewards15", resources / "rewards15")
+    try:
+        observation, _ = env.reset(seed=4)
+        for _ in range(3):
+            action, _ = loaded.predict(observation, deterministic=True)
+            np.testing.assert_array_equal(action, model.predict(observation, deterministic=True)[0])
+            assert env.action_space.contains(np.asarray(action, np.float32))
+            observation, *_ = env.step(action)
+    finally:
+        env.close()
+
+
+def test_same_seed_trains_the_same_policy(policy_run, env_settings, resources):
+    spec, model, log, _, _ = policy_run
+    again, log_again, _ = train_policy(spec, env_settings, resources / "rewards15")
+    assert [e["reward"] for e in log_again.episodes] == [e["reward"] for e in log.episodes]
+    for a, b in zip(model.policy.state_dict().values(), again.policy.state_dict().values()):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())
+
+
+@pytest.mark.parametrize("damage", ["truncate", "random"])
+def test_damaged_policy_zip_is_refused_before_unpickling(policy_run, tmp_path, damage):
+    copy = shutil.copytree(policy_run[4], tmp_path / "policy")
+    path = copy / "policy.zip"
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2] if damage == "truncate" else np.random.default_rng(1).bytes(len(data)))
+    with pytest.raises(PolicyError, match="does not match the manifest"):
+        load_policy(copy)
+
+
+def test_policy_without_manifest_or_with_unknown_algorithm_is_refused(policy_run, tmp_path):
+    copy = shutil.copytree(policy_run[4], tmp_path / "policy")
+    manifest = json.loads((copy / "manifest.json").read_text())
+    (copy / "manifest.json").write_text(json.dumps({**manifest, "algorithm": "ppo"}))
+    with pytest.raises(PolicyError, match="unknown algorithm 'ppo'"):
+        load_policy(copy)
+    (copy / "manifest.json").unlink()
+    with pytest.raises(PolicyError, match="no manifest.json"):
+        load_policy(copy)
+
+
+def test_replay_buffer_is_capped_for_images_only():
+    image = gym.spaces.Box(0, 255, (240, 320, 3), np.uint8)
+    vector = gym.spaces.Box(0, 1, (15,), np.float32)
+    assert buffer_size(vector, 4.0) == 1_000_000  # SB3's default stays for vectors
+    capped = buffer_size(image, 4.0)
+    assert 8000 < capped < 9000 and capped * 2 * 240 * 320 * 3 <= 4e9
+
+
+def test_episode_log_counts_predicted_and_ground_truth_success_separately():
+    log = EpisodeLog(n_envs=2, threshold=0.9)
+    info = [{"is_success": False, "predicted_success": 0.1}, {"is_success": True, "predicted_success": 0.2}]
+    assert log.update([0.1, 0.2], [False, False], info, 2) == []
+    ended = log.update([0.95, 0.3], [True, True], [{"is_success": False, "predicted_success": 0.95},
+                                                   {"is_success": False, "predicted_success": 0.3}], 4)
+    assert [(e["predicted_success"], e["gt_success"], e["length"]) for e in ended] == [(True, False, 2),
+                                                                                       (False, True, 2)]
+    assert ended[0]["reward"] == pytest.approx(1.05)
