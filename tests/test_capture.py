@@ -11,7 +11,6 @@ import sys
 import time
 
 import pytest
-import yaml
 from PIL import Image
 
 from conftest import ROOT

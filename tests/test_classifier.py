@@ -13,7 +13,7 @@ from PIL import Image
 from pepperlift.classifier import (DatasetError, build_model, load_split, predict_logits, scores,
                                    success_probability, train)
 from pepperlift.reward import (KERAS_FILE, MANIFEST, ONNX_FILE, RewardModel, RewardModelError, check_keras_file,
-                               export_reward_model, load_keras)
+                               load_keras)
 
 SIZE = (160, 120)
 SOURCE = (320, 240)
