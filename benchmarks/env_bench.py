@@ -76,7 +76,7 @@ def main() -> None:
             wrapper = wrapper.env
         if hasattr(wrapper, "observation") and name != "rewards15":
             def observe(w=wrapper):
-                w.env.unwrapped._frames.pop(w.size, None)  # time a fresh render + features
+                w.env.unwrapped.clear_frame_cache()  # time a fresh render + features
                 return w.observation(frame)
             observations[name] = timed_ms(observe, args.repeats)
         steps[name] = timed_ms(lambda e=env: e.step(next(actions)), args.repeats)

@@ -262,8 +262,10 @@ class RepresentationsConfig(_Strict):
 
 
 #: SB3 hyperparameters a profile may override (an empty mapping = SB3's defaults, the paper protocol).
+#: ``action_noise_sigma`` adds Gaussian exploration noise N(0, sigma) to every action dimension
+#: (SB3's DDPG/TD3 default to none).
 HYPERPARAMETERS = ("learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
-                   "train_freq", "gradient_steps")
+                   "train_freq", "gradient_steps", "action_noise_sigma")
 INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps")
 
 

@@ -80,6 +80,7 @@ class Encoder:
     """Embeddings of RGB frames from a verified ONNX encoder."""
 
     def __init__(self, folder: Path, threads: int = 1) -> None:
+        self.folder, self.threads = Path(folder), threads
         info = read_manifest(folder)["encoder"]
         self.size = (int(info["width"]), int(info["height"]))
         self.dim = int(info["dim"])
@@ -89,3 +90,7 @@ class Encoder:
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         image = preprocess(frame, self.size).astype(np.float32)[None]
         return self._session.run(None, {self._input: image})[0][0].astype(np.float32)
+
+    def __reduce__(self):
+        """Copies and pickles re-open (and re-verify) the folder; an ONNX session cannot be copied."""
+        return Encoder, (self.folder, self.threads)

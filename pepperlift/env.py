@@ -87,6 +87,10 @@ class PepperGrabLiftEnv(gym.Env):
             self._frames[key] = self.scene.render(width, height)
         return self._frames[key]
 
+    def clear_frame_cache(self) -> None:
+        """Forget the frames rendered since the last action (the next ``camera_frame`` renders afresh)."""
+        self._frames = {}
+
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
             return self.camera_frame(*self.settings.env.reward_camera).copy()
@@ -96,7 +100,7 @@ class PepperGrabLiftEnv(gym.Env):
         self.scene.close()
 
     def _observe(self) -> tuple[np.ndarray, dict]:
-        self._frames = {}
+        self.clear_frame_cache()
         frame = self.camera_frame(*self.settings.env.reward_camera)
         predicted = float(self.reward_model(frame))
         info = {"predicted_success": predicted, "is_success": self.scene.is_success()}

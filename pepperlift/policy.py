@@ -127,6 +127,13 @@ class EpisodeLog:
                 self._open[i] = self._blank()
         return ended
 
+    def csv(self) -> bytes:
+        """The finished episodes, one CSV row each (``episodes.csv`` beside a saved policy)."""
+        rows = ["episode,timesteps,reward,length,predicted_success,gt_success"] + [
+            f"{e['episode']},{e['timesteps']},{e['reward']:.6f},{e['length']},{int(e['predicted_success'])},"
+            f"{int(e['gt_success'])}" for e in self.episodes]
+        return ("\n".join(rows) + "\n").encode()
+
 
 def _callback(log: EpisodeLog, live, progress: Callable[[str], None] | None):
     from stable_baselines3.common.callbacks import BaseCallback
@@ -167,7 +174,7 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         if spec.n_envs > 1 and "gradient_steps" not in kwargs:
             kwargs["gradient_steps"] = -1  # one update per collected transition, as SB3's 1-env default
         model = algorithm_class(spec.algorithm)(representation.policy, env, seed=spec.seed, verbose=0,
-                                                device="cpu", **kwargs)
+                                                device="cpu", **_sb3_arguments(kwargs, env.action_space))
         log = EpisodeLog(spec.n_envs, settings.env.success_threshold)
         start = time.perf_counter()
         model.learn(total_timesteps=spec.timesteps, callback=_callback(log, live, progress))
@@ -188,6 +195,18 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "mean_episode_length": _mean([e["length"] for e in episodes]),
     }
     return model, log, summary
+
+
+def _sb3_arguments(hyperparameters: dict, action_space) -> dict:
+    """Our hyperparameter names -> SB3 constructor arguments (``action_noise_sigma`` -> ``action_noise``)."""
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    arguments = dict(hyperparameters)
+    sigma = arguments.pop("action_noise_sigma", None)
+    if sigma is not None:
+        dims = action_space.shape[0]
+        arguments["action_noise"] = NormalActionNoise(np.zeros(dims), np.full(dims, float(sigma)))
+    return arguments
 
 
 def _mean(values) -> float:

@@ -24,11 +24,12 @@ import numpy as np
 from pepperlift.config import EmbeddingConfig, PCAConfig
 
 
-class PixelObservation(gym.ObservationWrapper):
+class PixelObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """The mouth-camera image rendered at (width, height), uint8 HWC."""
 
     def __init__(self, env: gym.Env, width: int, height: int) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, width=width, height=height)
+        gym.ObservationWrapper.__init__(self, env)
         if not (isinstance(width, int) and isinstance(height, int) and width >= 36 and height >= 36):
             raise ValueError(f"PixelObservation: width and height must be integers >= 36 (SB3's CNN), "
                              f"got {width!r} x {height!r}")
@@ -39,12 +40,13 @@ class PixelObservation(gym.ObservationWrapper):
         return self.env.unwrapped.camera_frame(*self.size)
 
 
-class FeatureObservation(gym.ObservationWrapper):
+class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
     """A float32 feature vector computed from the camera frame by ``features`` (PCA, encoder)."""
 
     def __init__(self, env: gym.Env, features: Callable[[np.ndarray], np.ndarray], dim: int,
                  size: tuple[int, int]) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, features=features, dim=dim, size=size)
+        gym.ObservationWrapper.__init__(self, env)
         if dim < 1:
             raise ValueError(f"FeatureObservation: dim must be >= 1, got {dim}")
         self.features, self.size = features, size
@@ -54,7 +56,7 @@ class FeatureObservation(gym.ObservationWrapper):
         return self.features(self.env.unwrapped.camera_frame(*self.size))
 
 
-class RewardHistory(gym.Wrapper):
+class RewardHistory(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """The last ``length`` predicted rewards, oldest first (the paper's proposed state).
 
     At reset the history is ``length - 1`` copies of ``pad`` followed by the reward model's
@@ -63,7 +65,8 @@ class RewardHistory(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, length: int = 15, pad: float = 0.0) -> None:
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, length=length, pad=pad)
+        gym.Wrapper.__init__(self, env)
         if not isinstance(length, int) or length < 1:
             raise ValueError(f"RewardHistory: length must be an integer >= 1, got {length!r}")
         if not 0.0 <= pad <= 1.0:

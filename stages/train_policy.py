@@ -20,13 +20,6 @@ from pepperlift.io import write_json
 from pepperlift.policy import TrainSpec, save_policy, train_policy
 
 
-def episodes_csv(episodes: list[dict]) -> bytes:
-    rows = ["episode,timesteps,reward,length,predicted_success,gt_success"] + [
-        f"{e['episode']},{e['timesteps']},{e['reward']:.6f},{e['length']},{int(e['predicted_success'])},"
-        f"{int(e['gt_success'])}" for e in episodes]
-    return ("\n".join(rows) + "\n").encode()
-
-
 def parse_cell(params) -> TrainSpec:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--algo", required=True)
@@ -53,6 +46,8 @@ def main() -> None:
     model_dir = ROOT / "models" / "policies" / spec.name
     live_dir = ROOT / "reports" / "policies" / spec.name
     live_dir.parent.mkdir(parents=True, exist_ok=True)
+    for leftover in live_dir.parent.glob(f".{spec.name}.*"):  # a killed (SIGKILL) run's staging folder
+        shutil.rmtree(leftover, ignore_errors=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{spec.name}.", dir=live_dir.parent))
     from dvclive import Live
 
@@ -61,7 +56,7 @@ def main() -> None:
         with Live(dir=str(staging), save_dvc_exp=False, dvcyaml=None, report=None) as live:
             model, log, summary = train_policy(spec, settings, resource, live,
                                                progress=lambda text: print(f"{spec.name}: {text}", flush=True))
-        save_policy(model, model_dir, spec, {"episodes.csv": episodes_csv(log.episodes)})
+        save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
         if live_dir.exists():
             shutil.rmtree(live_dir)
         staging.rename(live_dir)

@@ -33,9 +33,8 @@ def test_api_checks_pass(env_settings, resources, name):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "env is wrapped" and float-bounds notes; failures still raise
-            # skip_close_check: it re-creates the env from env.spec, which needs every wrapper to record
-            # its constructor arguments (gymnasium.utils.RecordConstructorArgs); closing twice is checked here.
-            check_env(env, skip_render_check=True, skip_close_check=True)
+            # The close check re-creates the env from env.spec, wrappers included (RecordConstructorArgs).
+            check_env(env, skip_render_check=True)
             sb3_check_env(env, warn=False)
     finally:
         env.close()

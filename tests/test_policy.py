@@ -94,3 +94,15 @@ def test_episode_log_counts_predicted_and_ground_truth_success_separately():
     assert [(e["predicted_success"], e["gt_success"], e["length"]) for e in ended] == [(True, False, 2),
                                                                                        (False, True, 2)]
     assert ended[0]["reward"] == pytest.approx(1.05)
+
+
+def test_action_noise_sigma_adds_gaussian_exploration_and_is_a_deviation(env_settings, resources):
+    from stable_baselines3.common.noise import NormalActionNoise, VectorizedActionNoise
+
+    spec = TrainSpec("ddpg", "rewards15", 3, 60, {**QUICK, "action_noise_sigma": 0.3}, n_envs=2)
+    model, log, summary = train_policy(spec, env_settings, resources / "rewards15")
+    noise = model.action_noise
+    noise = noise.noises[0] if isinstance(noise, VectorizedActionNoise) else noise
+    assert isinstance(noise, NormalActionNoise) and np.allclose(noise._sigma, 0.3) and noise._sigma.shape == (4,)
+    assert "action_noise_sigma=0.3" in summary["deviations"][1]
+    assert summary["hyperparameters"]["action_noise_sigma"] == 0.3
