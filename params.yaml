@@ -79,8 +79,8 @@ policy:
   representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50,
     rewards15]
   seeds: [0]
-  timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 10000,
-    pca50: 10000, rewards15: 10000}
+  timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 5000,
+    pca50: 5000, rewards15: 5000}
   hyperparameters: {}
   n_envs: 2
   replay_buffer_gb: 4

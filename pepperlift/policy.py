@@ -81,10 +81,19 @@ def buffer_size(observation_space, cap_gb: float, requested: int = SB3_DEFAULT_B
 
 
 def build_env(settings, representation: str, resource: Path):
-    """The registered env wrapped in one representation (module-level: picklable for subprocesses)."""
+    """The registered env wrapped in one representation (module-level: picklable for subprocesses).
+
+    Also limits NumPy's BLAS to one thread in the calling process. An env's NumPy work is small
+    (pca50's projection: 1 ms), and OpenBLAS's idle worker threads spin-wait after each call,
+    taking the cores from the other env process and the learner: DDPG on pca50 ran at 127 ms per
+    step with OpenBLAS's default 2 threads and at 61 ms with 1. Torch's own threads are untouched.
+    """
+    from threadpoolctl import threadpool_limits
+
     from pepperlift.env import make
     from pepperlift.representations import wrap
 
+    threadpool_limits(limits=1, user_api="blas")
     return wrap(make(settings), representation, resource)
 
 

@@ -112,12 +112,12 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50, rewards15]
   seeds: [0]
   timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
-    pixels_320x240: 120
+    pixels_320x240: 120    # pixel learners: ~10 s (320x240), 1.7 s, 0.25 s per update on 2 cores
     pixels_160x120: 200
     pixels_80x60: 600
-    embeddings: 10000
-    pca50: 10000
-    rewards15: 10000
+    embeddings: 5000       # vector cells: half the paper's budget, the same for all three so they
+    pca50: 5000            # compare fairly; at 10000 the grid alone takes ~1 h 30 and the profile
+    rewards15: 5000        # misses its 2 h target (physics is ~56 ms of each ~75 ms env step)
   hyperparameters: {}      # overrides of SB3's defaults; {} = SB3 defaults (the paper protocol)
   n_envs: 2                # environments in parallel processes (gradient_steps=-1 keeps 1 update/transition)
   replay_buffer_gb: 4      # cap of each replay buffer (the one allowed deviation, for image observations)

@@ -106,3 +106,14 @@ def test_action_noise_sigma_adds_gaussian_exploration_and_is_a_deviation(env_set
     assert isinstance(noise, NormalActionNoise) and np.allclose(noise._sigma, 0.3) and noise._sigma.shape == (4,)
     assert "action_noise_sigma=0.3" in summary["deviations"][1]
     assert summary["hyperparameters"]["action_noise_sigma"] == 0.3
+
+
+def test_built_env_keeps_numpy_blas_to_one_thread_and_leaves_torch_alone(env_settings, resources):
+    import torch
+    from threadpoolctl import threadpool_info
+
+    torch_threads = torch.get_num_threads()
+    build_env(env_settings, "pca50", resources / "pca50").close()
+    blas = [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+    assert blas and set(blas) == {1}
+    assert torch.get_num_threads() == torch_threads
