@@ -1,18 +1,24 @@
 """Benchmark one env step, broken down, and (optionally) a whole rewards15 training run.
 
 Run after `dvc repro` has built models/reward and models/representations (default profile):
-  .venv/bin/python benchmarks/env_bench.py [--repeats N] [--full-run]
+  .venv/bin/python benchmarks/env_bench.py [--repeats N] [--full-run [--runs K]]
 Prints the figures and writes metrics/benchmark_env.json. Parts of one step: physics (one
 action), the 160x120 reward frame, the reward model, each representation's observation, and
 one SB3 learner update (batch 256, the default) per algorithm and policy network. --full-run
-trains DDPG on rewards15 for 10 000 steps exactly as the train_policy stage does (target:
-<= 10 minutes on 2 cores; the paper: 4 h 45 per policy).
+trains DDPG on rewards15 for 10 000 steps exactly as the train_policy stage does, K times
+(default 3; target: median <= 10 minutes on 2 cores; the paper: 4 h 45 per policy).
+
+The host's speed varies (this VM: the same 2000-step run took 70 s and, minutes later, 129 s),
+so each full run also records a host probe before and after it (physics of one action and one
+DDPG rewards15 learner update, p50: fixed work, so a slower probe means a slower host), the CPU
+steal share during the run (Linux /proc/stat) and the time at every 1000 steps.
 """
 
 from __future__ import annotations
 
 import argparse
 import platform
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -30,6 +36,55 @@ from pepperlift.representations import REPRESENTATIONS, wrap  # noqa: E402
 from pepperlift.timing import timed_ms  # noqa: E402
 
 TARGET_REWARDS15_SECONDS = 600.0
+PROBE_REPEATS = 30
+
+
+def cpu_jiffies() -> tuple[int, int] | None:
+    """(all, steal) CPU time of the machine so far from /proc/stat, or None off Linux."""
+    try:
+        first = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    except OSError:
+        return None
+    user, nice, system, idle, iowait, irq, softirq, steal = (int(v) for v in first[1:9])
+    return user + nice + system + idle + iowait + irq + softirq + steal, steal
+
+
+def steal_percent(before: tuple[int, int] | None, after: tuple[int, int] | None) -> float | None:
+    """Share of all CPU time (both cores) the hypervisor took between two :func:`cpu_jiffies`."""
+    if before is None or after is None or after[0] <= before[0]:
+        return None
+    return round(100.0 * (after[1] - before[1]) / (after[0] - before[0]), 2)
+
+
+def host_probe(settings, resources: Path, seed: int) -> dict:
+    """Fixed work timed now: physics of one action and one DDPG rewards15 learner update (p50 ms)."""
+    env = wrap(make(settings), "rewards15", resources / "rewards15")
+    env.reset(seed=seed)
+    actions = iter(np.random.default_rng(seed).uniform(-1, 1, size=(PROBE_REPEATS + 1, 4)))
+    physics = timed_ms(lambda: env.unwrapped.scene.act(next(actions)), PROBE_REPEATS)
+    update = learner_update_ms("ddpg", env, PROBE_REPEATS)
+    env.close()
+    return {"physics_action_p50_ms": physics["p50_ms"], "ddpg_rewards15_update_p50_ms": update["p50_ms"]}
+
+
+def timed_full_run(spec: TrainSpec, settings, resources: Path, seed: int) -> dict:
+    """One 10 000-step run as the stage trains it, with host probes, CPU steal and a timeline."""
+    probe_before = host_probe(settings, resources, seed)
+    timeline: list[dict] = []
+    start = time.perf_counter()
+
+    def progress(message: str) -> None:  # "<steps> steps, <episodes> episodes", every 20 episodes
+        steps = int(message.split()[0])
+        if not timeline or timeline[-1]["steps"] != steps:  # both envs can end an episode in one step
+            timeline.append({"steps": steps, "seconds": round(time.perf_counter() - start, 1)})
+
+    jiffies = cpu_jiffies()
+    _, _, summary = train_policy(spec, settings, resources / "rewards15", progress=progress)
+    seconds = time.perf_counter() - start
+    steal = steal_percent(jiffies, cpu_jiffies())
+    return {"seconds": round(seconds, 1), "train_seconds": summary["train_seconds"],
+            "episodes": summary["episodes"], "cpu_steal_percent": steal, "timeline": timeline,
+            "host_probe_before": probe_before, "host_probe_after": host_probe(settings, resources, seed)}
 
 
 def learner_update_ms(algorithm: str, env, repeats: int) -> dict:
@@ -46,9 +101,12 @@ def learner_update_ms(algorithm: str, env, repeats: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=50)
-    parser.add_argument("--full-run", action="store_true", help="also time a 10 000-step DDPG rewards15 run")
+    parser.add_argument("--full-run", action="store_true", help="also time 10 000-step DDPG rewards15 runs")
+    parser.add_argument("--runs", type=int, default=3, help="how many full runs (default 3)")
     parser.add_argument("--out", type=Path, default=ROOT / "metrics" / "benchmark_env.json")
     args = parser.parse_args()
+    if args.repeats < 1 or args.runs < 1:
+        parser.error(f"--repeats and --runs must be >= 1, got {args.repeats} and {args.runs}")
     params = load_params()
     import torch
 
@@ -89,7 +147,8 @@ def main() -> None:
         env.close()
     base.close()
     report = {
-        "command": "python benchmarks/env_bench.py --repeats %d%s" % (args.repeats, " --full-run" * args.full_run),
+        "command": "python benchmarks/env_bench.py --repeats %d%s" % (
+            args.repeats, f" --full-run --runs {args.runs}" * args.full_run),
         "profile": params.profile, "n_envs": params.policy.n_envs,
         "step_parts": parts, "observation_only": observations, "env_step_by_representation": steps,
         "learner_update_batch256": learner,
@@ -98,17 +157,25 @@ def main() -> None:
     if args.full_run:
         spec = TrainSpec("ddpg", "rewards15", 0, PAPER_TIMESTEPS, {}, params.policy.n_envs,
                          params.policy.replay_buffer_gb, params.policy.torch_threads)
-        start = time.perf_counter()
-        _, _, summary = train_policy(spec, settings, resources / "rewards15")
-        seconds = time.perf_counter() - start
-        report["rewards15_ddpg_10k"] = {"seconds": round(seconds, 1), "target_seconds": TARGET_REWARDS15_SECONDS,
-                                        "meets_target": seconds <= TARGET_REWARDS15_SECONDS,
-                                        "episodes": summary["episodes"]}
+        runs = []
+        for index in range(args.runs):
+            runs.append(timed_full_run(spec, settings, resources, params.seed))
+            print(f"full run {index + 1}/{args.runs}: {runs[-1]['seconds']} s, "
+                  f"steal {runs[-1]['cpu_steal_percent']} %, timeline {runs[-1]['timeline']}", flush=True)
+        seconds = sorted(run["seconds"] for run in runs)
+        median = round(statistics.median(seconds), 1)
+        report["rewards15_ddpg_10k"] = {
+            "median_seconds": median, "min_seconds": seconds[0], "max_seconds": seconds[-1],
+            "target_seconds": TARGET_REWARDS15_SECONDS, "meets_target": median <= TARGET_REWARDS15_SECONDS,
+            "runs_within_target": sum(value <= TARGET_REWARDS15_SECONDS for value in seconds), "runs": runs}
     for section in ("step_parts", "observation_only", "env_step_by_representation", "learner_update_batch256"):
         for key, value in report[section].items():
             print(f"{section:28s} {key:28s} p50 {value['p50_ms']:9.2f} ms  p95 {value['p95_ms']:9.2f} ms")
     if args.full_run:
-        print("rewards15 DDPG 10k steps:", report["rewards15_ddpg_10k"])
+        result = report["rewards15_ddpg_10k"]
+        print(f"rewards15 DDPG 10k steps: median {result['median_seconds']} s "
+              f"(min {result['min_seconds']}, max {result['max_seconds']}; target {TARGET_REWARDS15_SECONDS:.0f} s; "
+              f"{result['runs_within_target']}/{len(result['runs'])} runs within it)")
     write_json(args.out, report)
     print(f"wrote {args.out}")
 
