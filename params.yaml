@@ -19,6 +19,7 @@ scene:
   head_yaw: -0.15
   settle_steps: 24
   arm_only_collisions: true
+  fixed_unused_joints: true
 camera: {width: 320, height: 240}
 arm:
   ranges:

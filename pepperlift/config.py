@@ -52,6 +52,9 @@ class SceneConfig(_Strict):
     head_yaw: float = Field(ge=-2.08, le=2.08)
     settle_steps: int = Field(ge=0, le=5000)
     arm_only_collisions: bool = Field(description="disable collisions of Pepper's links other than the right arm")
+    fixed_unused_joints: bool = Field(
+        description="fix Pepper's joints the task never moves (legs, head, left arm, wheels, right elbow and wrist yaw) "
+                    "at their held angles in a derived URDF: about 2x faster physics")
 
     @model_validator(mode="after")
     def _unique_cubes(self) -> SceneConfig:

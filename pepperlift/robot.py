@@ -14,16 +14,25 @@ BOTTOM_CAMERA_FOV_DEG = (56.3, 43.7)
 HAND_LINK_PREFIXES = ("RFinger", "RThumb", "r_gripper", "r_wrist")
 #: Links that keep their collisions when ``arm_only_collisions`` is on.
 ARM_LINK_PREFIXES = HAND_LINK_PREFIXES + ("RShoulder", "RBicep", "RElbow", "RForeArm")
+#: Joints that move when ``fixed_unused_joints`` is on: the four controlled ones and the
+#: right hand's fingers, which qiBullet drives from RHand. Every other joint is fixed.
+MOVABLE_JOINT_PREFIXES = ARM_JOINTS + ("RFinger", "RThumb")
 
 
 class PepperArm:
     """qiBullet's Pepper with the four controlled right-arm joints."""
 
     def __init__(self, sim: Simulator, config: ArmConfig, head_pitch: float, head_yaw: float,
-                 arm_only_collisions: bool) -> None:
+                 arm_only_collisions: bool, fixed_unused_joints: bool = False) -> None:
         self.sim = sim
         self.config = config
-        sim.spawn_pepper("pepper")
+        self._fixed = {"HeadPitch": head_pitch, "HeadYaw": head_yaw,
+                       "RElbowYaw": config.elbow_yaw, "RWristYaw": config.wrist_yaw}
+        if fixed_unused_joints:  # these four at their configured angles, the rest at qiBullet's StandZero (0)
+            sim.spawn_pepper("pepper", MOVABLE_JOINT_PREFIXES, self._fixed)
+            self._fixed = {}
+        else:
+            sim.spawn_pepper("pepper")
         links = sim.link_indices("pepper")
         self.hand_links = frozenset(i for n, i in links.items() if n.startswith(HAND_LINK_PREFIXES))
         sim.set_friction("pepper", sorted(self.hand_links), config.hand_friction)
@@ -33,11 +42,9 @@ class PepperArm:
         self.low = np.array([config.ranges[j][0] for j in ARM_JOINTS])
         self.high = np.array([config.ranges[j][1] for j in ARM_JOINTS])
         self.speeds = [config.hand_speed if j == "RHand" else config.joint_speed for j in ARM_JOINTS]
-        self._fixed = {"HeadPitch": head_pitch, "HeadYaw": head_yaw,
-                       "RElbowYaw": config.elbow_yaw, "RWristYaw": config.wrist_yaw}
 
     def home(self) -> None:
-        """Teleport the arm to its home pose and hold head, elbow yaw and wrist yaw fixed."""
+        """Teleport the arm to its home pose and hold head, elbow yaw and wrist yaw (unless fixed in the URDF)."""
         names = list(ARM_JOINTS) + list(self._fixed)
         angles = [self.config.home[j] for j in ARM_JOINTS] + list(self._fixed.values())
         self.sim.pepper_teleport(names, angles)

@@ -27,7 +27,7 @@ class GrabLiftScene:
         self.sim = Simulator(self.config.physics_hz, self.config.solver_iterations)
         try:
             self.arm = PepperArm(self.sim, self.arm_config, self.config.head_pitch, self.config.head_yaw,
-                                 self.config.arm_only_collisions)
+                                 self.config.arm_only_collisions, self.config.fixed_unused_joints)
             self.task = GrabLiftTask(self.sim, self.config)
             self.arm.home()
             self.task.reset(rng)

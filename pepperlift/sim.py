@@ -8,7 +8,12 @@ threads are never started.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
+import os
+import tempfile
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +50,51 @@ class PinholeCamera:
     far: float = 100.0
 
 
+def fixed_joint_urdf(source: Path, movable: tuple[str, ...], angles: dict[str, float], out_dir: Path) -> Path:
+    """A copy of ``source`` whose revolute joints not named by a ``movable`` prefix are fixed at
+    ``angles`` (0 rad where absent).
+
+    Each fixed joint's origin is rotated by its angle about its axis, so the links sit where
+    the revolute joint held them. Mesh paths become absolute, so the copy can live in
+    ``out_dir``; its name carries a hash of its inputs and it is written atomically, so
+    processes that build the same model share one file.
+    """
+    tree = ET.parse(source)
+    revolute = {j.get("name"): j for j in tree.getroot().iter("joint") if j.get("type") in ("revolute", "continuous")}
+    fixed = {name for name in revolute if not name.startswith(tuple(movable))}
+    unmatched = [prefix for prefix in movable if not any(name.startswith(prefix) for name in revolute)]
+    if unmatched:
+        raise ValueError(f"{source}: no revolute joint name starts with {unmatched}")
+    if set(angles) - fixed:
+        raise ValueError(f"{source}: angles given for joints that are not fixed here: {sorted(set(angles) - fixed)}")
+    for name, joint in revolute.items():
+        if name not in fixed:
+            continue
+        origin = joint.find("origin")
+        if origin is None:
+            origin = ET.SubElement(joint, "origin")
+        axis = joint.find("axis")
+        axis_xyz = [float(v) for v in (axis.get("xyz") if axis is not None else "1 0 0").split()]
+        rpy = [float(v) for v in origin.get("rpy", "0 0 0").split()]
+        _, quaternion = pybullet.multiplyTransforms(
+            [0, 0, 0], pybullet.getQuaternionFromEuler(rpy),
+            [0, 0, 0], pybullet.getQuaternionFromAxisAngle(axis_xyz, float(angles.get(name, 0.0))))
+        origin.set("rpy", " ".join(repr(float(v)) for v in pybullet.getEulerFromQuaternion(quaternion)))
+        joint.set("type", "fixed")
+    for mesh in tree.getroot().iter("mesh"):
+        mesh.set("filename", str((Path(source).parent / mesh.get("filename")).resolve()))
+    text = ET.tostring(tree.getroot(), encoding="unicode")
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    target = Path(out_dir) / f"{Path(source).stem}_fixed_{digest}.urdf"
+    if not target.is_file():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        handle, staging = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+        with os.fdopen(handle, "w") as out:
+            out.write(text)
+        os.replace(staging, target)
+    return target
+
+
 class Simulator:
     """A DIRECT-mode qiBullet/PyBullet world stepped manually."""
 
@@ -64,10 +114,26 @@ class Simulator:
         self._pepper = None
 
     # bodies -----------------------------------------------------------------
-    def spawn_pepper(self, name: str = "pepper") -> None:
-        """Spawn qiBullet's Pepper (meshes must be installed); the floor is the task's own URDF."""
-        require_installed()  # qiBullet would otherwise wipe ~/.qibullet and wait on stdin
-        self._pepper = self._manager.spawnPepper(self.client, spawn_ground_plane=False)
+    def spawn_pepper(self, name: str = "pepper", movable: tuple[str, ...] | None = None,
+                     fixed_angles: dict[str, float] | None = None) -> None:
+        """Spawn qiBullet's Pepper (meshes must be installed); the floor is the task's own URDF.
+
+        With ``movable`` (joint-name prefixes), every other revolute joint is made fixed at
+        ``fixed_angles`` (0 rad, qiBullet's StandZero, where absent) in a derived copy of
+        qiBullet's URDF (:func:`fixed_joint_urdf`); the meshes are used as installed.
+        """
+        folder = require_installed()  # qiBullet would otherwise wipe ~/.qibullet and wait on stdin
+        if movable is None:
+            self._pepper = self._manager.spawnPepper(self.client, spawn_ground_plane=False)
+        else:
+            from qibullet import PepperVirtual
+
+            pepper = _fixed_joint_pepper_class()()
+            pepper.description_file = str(fixed_joint_urdf(
+                folder / PepperVirtual.URDF_FILE.lstrip("/"), tuple(movable), dict(fixed_angles or {}),
+                folder.parent / "pepperlift"))
+            pepper.loadRobot([0, 0, 0], [0, 0, 0, 1], physicsClientId=self.client)
+            self._pepper = pepper
         self._bodies[name] = self._pepper.getRobotModel()
 
     def load_urdf(self, name: str, filename: str, position, yaw: float = 0.0, fixed: bool = False) -> None:
@@ -102,6 +168,12 @@ class Simulator:
         """World position (m) and quaternion (x, y, z, w) of a body's base."""
         pos, quat = pybullet.getBasePositionAndOrientation(self.body(name), physicsClientId=self.client)
         return np.asarray(pos), np.asarray(quat)
+
+    def link_pose(self, name: str, link: int) -> tuple[np.ndarray, np.ndarray]:
+        """World position and quaternion (x, y, z, w) of a link's frame, forward kinematics fresh."""
+        state = pybullet.getLinkState(self.body(name), link, computeForwardKinematics=True,
+                                      physicsClientId=self.client)
+        return np.asarray(state[4]), np.asarray(state[5])
 
     def aabb(self, name: str, link: int = -1) -> tuple[np.ndarray, np.ndarray]:
         low, high = pybullet.getAABB(self.body(name), link, physicsClientId=self.client)
@@ -172,10 +244,7 @@ class Simulator:
 
     def _camera_matrices(self, camera: PinholeCamera) -> tuple[list[float], list[float]]:
         """PyBullet view and projection matrices (column-major) of a camera at the current state."""
-        state = pybullet.getLinkState(
-            self.body(camera.body), camera.link, computeForwardKinematics=True, physicsClientId=self.client
-        )
-        position, quaternion = state[4], state[5]
+        position, quaternion = self.link_pose(camera.body, camera.link)
         rotation = np.array(pybullet.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
         forward, up = rotation[:, 0], rotation[:, 2]
         view = pybullet.computeViewMatrix(position, list(np.asarray(position) + forward), list(up))
@@ -212,3 +281,23 @@ class Simulator:
         if self.client is not None:
             pybullet.disconnect(physicsClientId=self.client)
             self.client = None
+
+
+
+@functools.cache
+def _fixed_joint_pepper_class():
+    from qibullet import PepperVirtual
+
+    class PepperWithFixedJoints(PepperVirtual):
+        """qiBullet's Pepper on a URDF with some joints fixed: postures skip the joints it lacks."""
+
+        def goToPosture(self, posture_name, percentage_speed):
+            for posture in (self.P_STAND, self.P_STAND_INIT, self.P_STAND_ZERO, self.P_CROUCH):
+                if posture.isPostureName(posture_name):
+                    pairs = [(n, v) for n, v in zip(posture.getPostureJointNames(), posture.getPostureJointValues())
+                             if n in self.joint_dict]
+                    self.setAngles([n for n, _ in pairs], [v for _, v in pairs], percentage_speed)
+                    return True
+            return False
+
+    return PepperWithFixedJoints

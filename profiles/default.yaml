@@ -16,6 +16,9 @@ scene:
   head_yaw: -0.15          # rad; turned slightly towards the right hand
   settle_steps: 24         # physics steps after each reset (cubes come to rest)
   arm_only_collisions: true
+  # Legs, head, left arm and hand, wheels, right elbow/wrist yaw: fixed in a derived URDF at their
+  # held angles (StandZero, or head_*/elbow_yaw/wrist_yaw). Same grasp, about 2x faster physics.
+  fixed_unused_joints: true
 
 camera:                    # Pepper's bottom (mouth) camera, K_QVGA
   width: 320

@@ -117,3 +117,51 @@ def test_predicate_needs_both_hold_and_lift(smoke_params):
     assert not is_success(state(dataclasses.replace(held_high, hand_links=1)), grasp)  # one link only
     assert not is_success(state(dataclasses.replace(held_high, touches_table=True)), grasp)
     assert WorldState.from_dict(state(held_high).to_dict()) == state(held_high)
+
+
+def _revolute_joints(world: GrabLiftScene) -> set[str]:
+    import pybullet
+
+    body, client = world.sim.body("pepper"), world.sim.client
+    infos = [pybullet.getJointInfo(body, j, physicsClientId=client)
+             for j in range(pybullet.getNumJoints(body, physicsClientId=client))]
+    return {info[1].decode() for info in infos if info[2] == pybullet.JOINT_REVOLUTE}
+
+
+def test_fixed_unused_joints_leave_the_arm_and_fingers_movable_and_the_view_nearly_unchanged(smoke_params):
+    from pepperlift.robot import MOVABLE_JOINT_PREFIXES
+
+    assert smoke_params.scene.fixed_unused_joints
+    full_scene = smoke_params.scene.model_copy(update={"fixed_unused_joints": False})
+    with fresh_scene(smoke_params) as fixed, \
+            GrabLiftScene(full_scene, smoke_params.camera, smoke_params.arm, smoke_params.grasp) as full:
+        moving = _revolute_joints(fixed)
+        assert len(_revolute_joints(full)) == 48
+        assert moving == {name for name in _revolute_joints(full) if name.startswith(MOVABLE_JOINT_PREFIXES)}
+        assert len(moving) == 18 and set(ARM_JOINTS) <= moving
+        for world in (fixed, full):
+            world.reset(np.random.default_rng(0))
+        # The full model's motors let hips and knee sag by ~0.012 rad; the fixed one holds StandZero.
+        camera_fixed, camera_full = (world.sim.link_pose("pepper", world.arm.camera.link) for world in (fixed, full))
+        assert np.linalg.norm(camera_fixed[0] - camera_full[0]) < 0.02
+        assert abs(np.dot(camera_fixed[1], camera_full[1])) > np.cos(np.radians(2.0) / 2)
+        frame_fixed, frame_full = fixed.render(), full.render()
+        red = [((frame[:, :, 0] > 150) & (frame[:, :, 1] < 60)).sum() for frame in (frame_fixed, frame_full)]
+        assert abs(red[0] - red[1]) < 0.25 * red[1], "the red cube should look about the same size in both"
+
+
+def test_fixed_joint_urdf_is_shared_and_rejects_unknown_joints(tmp_path):
+    from pepperlift.meshes import require_installed
+    from pepperlift.sim import fixed_joint_urdf
+
+    source = require_installed() / "pepper.urdf"
+    one = fixed_joint_urdf(source, ("RShoulder",), {"HeadYaw": -0.15}, tmp_path)
+    assert fixed_joint_urdf(source, ("RShoulder",), {"HeadYaw": -0.15}, tmp_path) == one
+    assert fixed_joint_urdf(source, ("RShoulder",), {"HeadYaw": 0.0}, tmp_path) != one
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == [], "no staging file left behind"
+    text = one.read_text()
+    assert text.count('type="revolute"') == 2 and 'filename="meshes/' not in text
+    with pytest.raises(ValueError, match="RKnee"):
+        fixed_joint_urdf(source, ("RKnee",), {}, tmp_path)
+    with pytest.raises(ValueError, match="RShoulderPitch"):
+        fixed_joint_urdf(source, ("RShoulder",), {"RShoulderPitch": 0.1}, tmp_path)
