@@ -73,8 +73,7 @@ def timed_full_run(spec: TrainSpec, settings, resources: Path, seed: int) -> dic
     timeline: list[dict] = []
     start = time.perf_counter()
 
-    def progress(message: str) -> None:  # "<steps> steps, <episodes> episodes", every 20 episodes
-        steps = int(message.split()[0])
+    def progress(steps: int, episodes: int) -> None:  # every 20 episodes
         if not timeline or timeline[-1]["steps"] != steps:  # both envs can end an episode in one step
             timeline.append({"steps": steps, "seconds": round(time.perf_counter() - start, 1)})
 

@@ -144,7 +144,7 @@ class EpisodeLog:
         return ("\n".join(rows) + "\n").encode()
 
 
-def _callback(log: EpisodeLog, live, progress: Callable[[str], None] | None):
+def _callback(log: EpisodeLog, live, progress: Callable[[int, int], None] | None):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _Log(BaseCallback):
@@ -159,15 +159,18 @@ def _callback(log: EpisodeLog, live, progress: Callable[[str], None] | None):
                     live.log_metric("train/gt_success", int(episode["gt_success"]))
                     live.next_step()
                 if progress is not None and len(log.episodes) % 20 == 0:
-                    progress(f"{self.num_timesteps} steps, {len(log.episodes)} episodes")
+                    progress(self.num_timesteps, len(log.episodes))
             return True
 
     return _Log()
 
 
 def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
-                 progress: Callable[[str], None] | None = None):
-    """Train one cell; return (model, EpisodeLog, summary dict)."""
+                 progress: Callable[[int, int], None] | None = None):
+    """Train one cell; return (model, EpisodeLog, summary dict).
+
+    ``progress(timesteps, episodes)`` is called every 20 finished episodes.
+    """
     import torch
 
     from pepperlift.representations import get

@@ -50,6 +50,9 @@ class PinholeCamera:
     far: float = 100.0
 
 
+_FIXED_URDFS: dict[tuple, Path] = {}
+
+
 def fixed_joint_urdf(source: Path, movable: tuple[str, ...], angles: dict[str, float], out_dir: Path) -> Path:
     """A copy of ``source`` whose revolute joints not named by a ``movable`` prefix are fixed at
     ``angles`` (0 rad where absent).
@@ -57,8 +60,14 @@ def fixed_joint_urdf(source: Path, movable: tuple[str, ...], angles: dict[str, f
     Each fixed joint's origin is rotated by its angle about its axis, so the links sit where
     the revolute joint held them. Mesh paths become absolute, so the copy can live in
     ``out_dir``; its name carries a hash of its inputs and it is written atomically, so
-    processes that build the same model share one file.
+    processes that build the same model share one file. A process remembers the files it
+    made (the env rebuilds its world on every reset; parsing the URDF again costs ≈ 10 ms).
     """
+    key = (str(Path(source).resolve()), tuple(movable), tuple(sorted((k, float(v)) for k, v in angles.items())),
+           str(Path(out_dir).resolve()))
+    known = _FIXED_URDFS.get(key)
+    if known is not None and known.is_file():
+        return known
     tree = ET.parse(source)
     revolute = {j.get("name"): j for j in tree.getroot().iter("joint") if j.get("type") in ("revolute", "continuous")}
     fixed = {name for name in revolute if not name.startswith(tuple(movable))}
@@ -89,9 +98,14 @@ def fixed_joint_urdf(source: Path, movable: tuple[str, ...], angles: dict[str, f
     if not target.is_file():
         target.parent.mkdir(parents=True, exist_ok=True)
         handle, staging = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-        with os.fdopen(handle, "w") as out:
-            out.write(text)
-        os.replace(staging, target)
+        try:
+            with os.fdopen(handle, "w") as out:
+                out.write(text)
+            os.replace(staging, target)
+        except BaseException:
+            Path(staging).unlink(missing_ok=True)
+            raise
+    _FIXED_URDFS[key] = target
     return target
 
 

@@ -55,7 +55,8 @@ def main() -> None:
     try:
         with Live(dir=str(staging), save_dvc_exp=False, dvcyaml=None, report=None) as live:
             model, log, summary = train_policy(spec, settings, resource, live,
-                                               progress=lambda text: print(f"{spec.name}: {text}", flush=True))
+                                               progress=lambda steps, episodes: print(
+                                                   f"{spec.name}: {steps} steps, {episodes} episodes", flush=True))
         save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
         if live_dir.exists():
             shutil.rmtree(live_dir)

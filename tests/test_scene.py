@@ -165,3 +165,18 @@ def test_fixed_joint_urdf_is_shared_and_rejects_unknown_joints(tmp_path):
         fixed_joint_urdf(source, ("RKnee",), {}, tmp_path)
     with pytest.raises(ValueError, match="RShoulderPitch"):
         fixed_joint_urdf(source, ("RShoulder",), {"RShoulderPitch": 0.1}, tmp_path)
+    one.unlink()  # the process remembers the file, but a deleted one is written again
+    assert fixed_joint_urdf(source, ("RShoulder",), {"HeadYaw": -0.15}, tmp_path) == one and one.is_file()
+
+
+def test_fixed_joint_urdf_leaves_no_staging_file_when_the_write_fails(tmp_path, monkeypatch):
+    from pepperlift.meshes import require_installed
+    from pepperlift.sim import fixed_joint_urdf
+
+    def refuse(*_):
+        raise OSError("disk full")
+
+    monkeypatch.setattr("pepperlift.sim.os.replace", refuse)
+    with pytest.raises(OSError, match="disk full"):
+        fixed_joint_urdf(require_installed() / "pepper.urdf", ("RShoulder",), {"HeadYaw": 0.25}, tmp_path)
+    assert list(tmp_path.iterdir()) == []
