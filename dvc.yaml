@@ -278,6 +278,7 @@ stages:
       - policy.torch_threads
       - evaluation.timesteps
       - evaluation.seed
+      - evaluation.min_episodes.${item.representation}
     metrics:
       - metrics/eval/${item.algo}-${item.representation}-s${item.seed}.json:
           cache: false
@@ -346,6 +347,7 @@ stages:
       - reports/results/success_by_representation.png:
           cache: false
 
-# Written by benchmark scripts (not stages): `make bench`.
+# Written by benchmark scripts (not stages): `make bench`, `python benchmarks/open_loop_ceiling.py`.
 metrics:
   - metrics/benchmark_sim.json
+  - metrics/open_loop_ceiling.json

@@ -31,6 +31,8 @@ arm:
   joint_speed: 1.0
   hand_speed: 6.0
   action_duration: 0.1
+  action_mode: incremental
+  max_action_duration: 1.0
   elbow_yaw: 0.0
   wrist_yaw: 0.0
   hand_friction: 1.5
@@ -54,6 +56,7 @@ capture:
   random_frames_per_episode: 20
   near_cube_fraction: 0.3
   moved_cube_fraction: 0.25
+  rollout_fraction: 0.3
   max_penetration: 0.004
   visible_pixels: 150
   max_episodes: 2000
@@ -72,6 +75,8 @@ env:
   max_episode_steps: 50
   success_threshold: 0.9
   reward_camera: [160, 120]
+  reward_temperature: 1.0
+  success_bootstrap: false
 representations:
   pca: {width: 160, height: 120, max_images: 6000}
   embedding: {backbone: efficientnet_lite0, resnet50_weights: null, width: 160, height: 120}
@@ -88,6 +93,31 @@ policy:
   torch_threads: 2
 evaluation:
   timesteps: 500
+  min_episodes: {pixels_320x240: 20, pixels_160x120: 20, pixels_80x60: 20, embeddings: 20,
+    pca50: 20, rewards15: 100}
   seed: 100000
   filmstrip_representations: [rewards15, pca50, pixels_80x60]
   filmstrip_columns: 6
+ablation:
+  representation: rewards15
+  algorithms: [ddpg, td3]
+  seeds: [0, 1, 2]
+  timesteps: 10000
+  validation_seed: 200000
+  validation_episodes: 30
+  settings:
+    sb3_defaults: {}
+    noise:
+      policy:
+        hyperparameters: {action_noise_sigma: 0.3}
+    reach_t3_boot_noise:
+      arm: {action_mode: reach}
+      env: {reward_temperature: 3.0, success_bootstrap: true}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.3}
+    delta_t3_boot_noise:
+      arm: {action_mode: delta}
+      env: {reward_temperature: 3.0, success_bootstrap: true}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.3}
+  run: [sb3_defaults, noise, reach_t3_boot_noise, delta_t3_boot_noise]

@@ -15,7 +15,11 @@ episode (``default_rng([seed, session, episode])``):
 - random episodes: the arm teleported to random poses (some aimed next to a cube, some
   with cubes moved on the table or fallen to the floor); poses whose hand overlaps the
   table or a cube by more than ``max_penetration`` are re-drawn. Contacts are refreshed
-  without stepping time, so the cubes stay where they were placed.
+  without stepping time, so the cubes stay where they were placed;
+- rollout episodes (``rollout_fraction`` of the random ones): random reach actions with
+  physics, as a policy moves the arm, so the hand pushes and knocks the cubes; their frames
+  are the non-success images a policy meets (a reward model trained without them scored
+  5 % of random-rollout frames >= 0.5 with no cube lifted).
 
 Each session's arm working space is shifted by a session-specific offset, so a split by
 session tests generalisation to an unseen working space.
@@ -164,9 +168,20 @@ class SessionSampler:
                     _clip("RShoulderRoll", roll)]
         return [self._pose(j, *arm.ranges[j], rng) if j != "RHand" else hand for j in ARM_JOINTS]
 
+    def rollout_episode(self, episode: int, rng: np.random.Generator) -> Iterator[Sample]:
+        """Random reach actions with physics (the policies' own kind of motion): the hand sweeps
+        through arbitrary poses and pushes, topples or knocks the cubes off the table."""
+        for _ in range(self.capture.random_frames_per_episode):
+            self.scene.reach(self.scene.arm.command_to_angles(rng.uniform(-1.0, 1.0, 4)))
+            yield self._sample("rollout", episode)
+
     def random_episode(self, episode: int, rng: np.random.Generator) -> Iterator[Sample]:
-        """Teleported random arm poses (no time passes), cubes sometimes moved or fallen."""
+        """Teleported random arm poses (no time passes), cubes sometimes moved or fallen; or, for
+        ``rollout_fraction`` of the episodes, a rollout of random reach actions."""
         self.scene.reset(rng)
+        if self.capture.rollout_fraction and rng.random() < self.capture.rollout_fraction:
+            yield from self.rollout_episode(episode, rng)
+            return
         kind = "random_arm"
         if rng.random() < self.capture.moved_cube_fraction:
             self._move_cubes(rng)

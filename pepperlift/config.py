@@ -8,6 +8,7 @@ as ``1e-3``) and out-of-range values fail with a message naming the key.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from typing import Any, Literal
@@ -93,7 +94,13 @@ class ArmConfig(_Strict):
 
     joint_speed: float = Field(gt=0.0, le=10.0, description="constant speed of the three arm joints (rad/s)")
     hand_speed: float = Field(gt=0.0, le=13.0, description="constant speed of RHand's finger joints (rad/s)")
-    action_duration: float = Field(gt=0.0, le=2.0, description="simulated seconds one action lasts (s)")
+    action_duration: float = Field(gt=0.0, le=2.0, description="simulated seconds one incremental action lasts (s)")
+    action_mode: Literal["incremental", "reach", "delta"] = Field(
+        description="incremental: each action drives the joints towards its target for action_duration; "
+                    "reach: the joints reach the target at constant speed, for at most max_action_duration; "
+                    "delta: each command rotates its joint at command x speed for action_duration "
+                    "(targets move by at most 0.1 rad, RHand 0.6, per action by default)")
+    max_action_duration: float = Field(gt=0.0, le=5.0, description="longest simulated time of a reach action (s)")
     elbow_yaw: float = Field(ge=-2.08, le=2.08, description="fixed RElbowYaw (rad)")
     wrist_yaw: float = Field(ge=-1.82, le=1.82, description="fixed RWristYaw (rad)")
     hand_friction: float = Field(gt=0.0, le=5.0, description="lateral friction of the right hand's links")
@@ -116,6 +123,9 @@ class ArmConfig(_Strict):
 
     def steps_per_action(self, physics_hz: int) -> int:
         return max(1, round(self.action_duration * physics_hz))
+
+    def max_steps_per_action(self, physics_hz: int) -> int:
+        return max(1, round(self.max_action_duration * physics_hz))
 
 
 class GraspConfig(_Strict):
@@ -166,6 +176,8 @@ class CaptureConfig(_Strict):
     random_frames_per_episode: int = Field(ge=1, le=1000)
     near_cube_fraction: float = Field(ge=0.0, le=1.0, description="random poses aimed next to a cube")
     moved_cube_fraction: float = Field(ge=0.0, le=1.0, description="random episodes with cubes moved or fallen")
+    rollout_fraction: float = Field(ge=0.0, le=1.0, description="random episodes that are rollouts of random "
+                                                                "reach actions with physics (0 = none)")
     max_penetration: float = Field(ge=0.0, le=0.02, description="deepest hand/object overlap accepted (m)")
     visible_pixels: int = Field(ge=0, le=100_000, description="pixels of the held cube a success frame must show")
     max_episodes: int = Field(ge=1, le=1_000_000, description="give up on a session after this many episodes")
@@ -225,6 +237,12 @@ class EnvConfig(_Strict):
     max_episode_steps: int = Field(ge=1, le=10_000, description="time limit (the paper: 50 actions)")
     success_threshold: float = Field(gt=0.0, le=1.0, description="episode ends when predicted success >= this")
     reward_camera: tuple[int, int] = Field(description="(width, height) the mouth camera renders for the reward")
+    reward_temperature: float = Field(
+        gt=0.0, le=100.0, description="reward = softmax(logits / T)[success]; 1 = the classifier's probability "
+                                      "(the paper). Termination always uses the untempered probability")
+    success_bootstrap: bool = Field(
+        description="report an episode ended by predicted success to the learner as truncated, not terminal, "
+                    "so the value of the success state is bootstrapped (false = the paper: terminal)")
 
     @model_validator(mode="after")
     def _camera(self) -> EnvConfig:
@@ -265,10 +283,11 @@ class RepresentationsConfig(_Strict):
 
 
 #: SB3 hyperparameters a profile may override (an empty mapping = SB3's defaults, the paper protocol).
-#: ``action_noise_sigma`` adds Gaussian exploration noise N(0, sigma) to every action dimension
-#: (SB3's DDPG/TD3 default to none).
+#: ``action_noise_sigma`` adds Gaussian exploration noise N(0, sigma) to every action dimension,
+#: ``ou_noise_sigma`` Ornstein-Uhlenbeck noise (theta 0.15, dt 0.01, SB3's) of that sigma
+#: (SB3's DDPG/TD3 default to none); at most one of the two.
 HYPERPARAMETERS = ("learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
-                   "train_freq", "gradient_steps", "action_noise_sigma")
+                   "train_freq", "gradient_steps", "action_noise_sigma", "ou_noise_sigma")
 INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps")
 
 
@@ -316,6 +335,8 @@ class PolicyConfig(_Strict):
             lowest = 0 if key == "learning_starts" else 1e-12
             if value < lowest:
                 raise ValueError(f"hyperparameters: {key}: {value} must be {'>= 0' if lowest == 0 else '> 0'}")
+        if {"action_noise_sigma", "ou_noise_sigma"} <= set(self.hyperparameters):
+            raise ValueError("hyperparameters: give action_noise_sigma (Gaussian) or ou_noise_sigma, not both")
         return self
 
 
@@ -323,9 +344,46 @@ class EvaluationConfig(_Strict):
     """Testing trained policies with deterministic actions in fresh, seeded episodes."""
 
     timesteps: int = Field(ge=1, le=10_000_000, description="test timesteps per policy (whole episodes)")
+    min_episodes: dict[str, int] = Field(
+        description="per representation: test at least this many episodes, even past timesteps")
     seed: int = Field(ge=0, le=2**31 - 1, description="episode k is reset with seed + k")
     filmstrip_representations: tuple[str, ...] = Field(description="representations whose best policy is filmed")
     filmstrip_columns: int = Field(ge=1, le=20)
+
+
+#: Top-level sections an ablation setting may override (the levers; capture and classifier stay fixed).
+ABLATION_SECTIONS = ("arm", "env", "policy")
+
+
+class AblationConfig(_Strict):
+    """The lever study: one policy per (setting, algorithm, seed), scored on validation episodes.
+
+    Each setting is a nested mapping merged over params (sections ``arm``, ``env``, ``policy``);
+    ``{}`` is the base profile. Validation episodes are seeded ``validation_seed + k``, apart from
+    the test episodes (``evaluation.seed``), so the winner is never chosen on test seeds.
+    """
+
+    representation: str
+    algorithms: tuple[str, ...] = Field(min_length=1)
+    seeds: tuple[int, ...] = Field(min_length=1)
+    timesteps: int = Field(ge=1, le=10_000_000)
+    validation_seed: int = Field(ge=0, le=2**31 - 1)
+    validation_episodes: int = Field(ge=1, le=100_000)
+    settings: dict[str, dict[str, Any]] = Field(min_length=1, description="name -> params overrides")
+    run: tuple[str, ...] = Field(min_length=1, description="settings trained by the ablation pipeline, in order")
+
+    @model_validator(mode="after")
+    def _names(self) -> AblationConfig:
+        unknown = [name for name in self.run if name not in self.settings]
+        if unknown:
+            raise ValueError(f"run: {unknown} are not in ablation.settings {sorted(self.settings)}")
+        for name, overrides in self.settings.items():
+            if not name.replace("_", "").isalnum():
+                raise ValueError(f"settings: name {name!r} must be letters, digits and _")
+            bad = sorted(set(overrides) - set(ABLATION_SECTIONS))
+            if bad:
+                raise ValueError(f"settings: {name}: may override only {list(ABLATION_SECTIONS)}, got {bad}")
+        return self
 
 
 class Params(_Strict):
@@ -345,6 +403,7 @@ class Params(_Strict):
     representations: RepresentationsConfig
     policy: PolicyConfig
     evaluation: EvaluationConfig
+    ablation: AblationConfig
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Params:
@@ -356,11 +415,30 @@ class Params(_Strict):
         if used >= self.capture.sessions:
             raise ValueError(f"classifier.train_sessions: session {used} does not exist "
                              f"(capture.sessions = {self.capture.sessions})")
+        missing = [name for name in self.policy.representations if name not in self.evaluation.min_episodes]
+        if missing:
+            raise ValueError(f"evaluation.min_episodes: no episode count for {missing}")
+        if any(not 1 <= n <= 100_000 for n in self.evaluation.min_episodes.values()):
+            raise ValueError(f"evaluation.min_episodes: counts must lie in [1, 100000], "
+                             f"got {dict(self.evaluation.min_episodes)}")
+        if self.ablation.validation_seed == self.evaluation.seed:
+            raise ValueError("ablation.validation_seed: must differ from evaluation.seed (test seeds stay unseen)")
         for name in self.evaluation.filmstrip_representations:
             if name not in self.policy.representations:
                 raise ValueError(f"evaluation.filmstrip_representations: {name!r} is not trained "
                                  f"(policy.representations = {list(self.policy.representations)})")
         return self
+
+
+def apply_overrides(raw: dict, overrides: dict) -> dict:
+    """``raw`` params with ``overrides`` merged in (nested mappings merge; other values replace)."""
+    merged = copy.deepcopy(raw)
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = apply_overrides(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
 
 
 def _describe(error: ValidationError, source: str) -> str:

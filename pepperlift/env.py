@@ -1,13 +1,15 @@
 """``PepperGrabLift-v0``: the Gymnasium environment of the grab-and-lift task.
 
 One step = one action: four normalised joint commands (RShoulderPitch, RElbowRoll, RHand,
-RShoulderRoll) in [-1, 1], mapped to target angles within the configured ranges and reached
-at constant speed for ``arm.action_duration`` simulated seconds. The reward is the exported
-reward model's success probability on the mouth-camera frame rendered after the action at
-``env.reward_camera`` (160x120 by default, the classifier's input size). The episode
-terminates when that probability reaches ``env.success_threshold`` and is truncated after
-``env.max_episode_steps`` actions (the paper: 50). ``info`` always carries the predicted
-success and the simulator's ground truth, so evaluation can tell the two apart.
+RShoulderRoll) in [-1, 1], mapped to target angles within the configured ranges and approached
+at constant speed (``arm.action_mode``: for ``action_duration``, or until reached). The reward
+is the exported reward model's success probability on the mouth-camera frame rendered after the
+action at ``env.reward_camera`` (160x120 by default, the classifier's input size), optionally
+softened by ``env.reward_temperature``. The episode ends when the untempered probability reaches
+``env.success_threshold`` (terminated, or truncated with ``env.success_bootstrap``) and is
+truncated after ``env.max_episode_steps`` actions (the paper: 50). ``info`` always carries the
+predicted success, whether the step ended the episode on it, and the simulator's ground truth,
+so evaluation can tell them apart. No simulator state enters the reward or the observation.
 
 The observation of the bare environment is the reward frame (uint8 HWC); the state
 representations of :mod:`pepperlift.representations` are wrappers around it.
@@ -22,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from pepperlift.config import ArmConfig, CameraConfig, EnvConfig, GraspConfig, Params, SceneConfig
-from pepperlift.reward import RewardModel
+from pepperlift.reward import RewardModel, tempered_probability
 from pepperlift.scene import GrabLiftScene
 
 ENV_ID = "PepperGrabLift-v0"
@@ -47,6 +49,25 @@ class EnvSettings:
     def from_params(cls, params: Params, reward_model: Path, reward_threads: int = 1) -> EnvSettings:
         return cls(params.scene, params.camera, params.arm, params.grasp, params.env, Path(reward_model),
                    params.reward.runtime, reward_threads)
+
+    def deviations(self) -> list[str]:
+        return env_deviations(self.arm, self.env)
+
+
+def env_deviations(arm: ArmConfig, env: EnvConfig) -> list[str]:
+    """How the environment differs from the paper's protocol (empty = the paper's)."""
+    notes = []
+    if env.reward_temperature != 1.0:
+        notes.append(f"reward temperature {env.reward_temperature:g} (paper: the classifier's probability)")
+    if env.success_bootstrap:
+        notes.append("episodes ended by predicted success are bootstrapped (truncated), not terminal")
+    if arm.action_mode == "reach":
+        notes.append(f"reach actions (joints reach the commanded pose, at most {arm.max_action_duration:g} s; "
+                     f"a reading of the paper's constant-speed actions)")
+    if arm.action_mode == "delta":
+        notes.append(f"delta actions (each command is a joint velocity for {arm.action_duration:g} s; "
+                     f"a reading of the paper's constant-speed actions)")
+    return notes
 
 
 class PepperGrabLiftEnv(gym.Env):
@@ -77,8 +98,10 @@ class PepperGrabLiftEnv(gym.Env):
             raise ValueError(f"action must be 4 finite numbers in [-1, 1], got {action!r}")
         self.scene.act(action)
         frame, info = self._observe()
-        reward = info["predicted_success"]
-        return frame, reward, reward >= self.settings.env.success_threshold, False, info
+        if info["ended_on_success"]:
+            return frame, info["reward"], not self.settings.env.success_bootstrap, \
+                self.settings.env.success_bootstrap, info
+        return frame, info["reward"], False, False, info
 
     def camera_frame(self, width: int, height: int) -> np.ndarray:
         """The mouth camera at (width, height), rendered once per step and reused."""
@@ -102,8 +125,12 @@ class PepperGrabLiftEnv(gym.Env):
     def _observe(self) -> tuple[np.ndarray, dict]:
         self.clear_frame_cache()
         frame = self.camera_frame(*self.settings.env.reward_camera)
-        predicted = float(self.reward_model(frame))
-        info = {"predicted_success": predicted, "is_success": self.scene.is_success()}
+        logits = self.reward_model.frame_logits(frame[None])
+        predicted = float(tempered_probability(logits)[0])
+        reward = float(tempered_probability(logits, self.settings.env.reward_temperature)[0])
+        info = {"predicted_success": predicted, "reward": reward,
+                "ended_on_success": predicted >= self.settings.env.success_threshold,
+                "is_success": self.scene.is_success()}
         return frame, info
 
 

@@ -3,7 +3,9 @@
 Every test episode is reset with its own seed (``seed + k``) and the policy acts
 deterministically, so an evaluation is repeatable. Per policy we report:
 
-* ``avg_reward``: mean episode return (sum of predicted rewards), the paper's "Avg. Reward";
+* ``avg_reward``: mean episode sum of the reward model's success probabilities, the paper's
+  "Avg. Reward" (with ``env.reward_temperature`` != 1 the policy was trained on softened
+  rewards; their sum is ``avg_env_reward``);
 * ``avg_task_success_pct``: 100 x the mean, over episodes, of the reward model's success
   probability at the episode's last step. This is our reading of the paper's
   "Avg. Task Success (%)": values such as 2.7e-5 % cannot be a fraction of a few hundred
@@ -11,7 +13,8 @@ deterministically, so an evaluation is repeatable. Per policy we report:
 * ``predicted_success_rate``: fraction of episodes ended by the reward model (probability
   reached ``env.success_threshold``);
 * ``gt_success_rate``: fraction of episodes in which the simulator's ground-truth predicate
-  (cube held and lifted) held at some step;
+  (cube held and lifted) held at some step, with its 95 % Wilson interval
+  (``gt_success_ci95``);
 * ``disagreement_rate``: fraction of episodes where the two success flags differ;
 * ``mean_episode_length``.
 """
@@ -27,9 +30,10 @@ import numpy as np
 class Episode:
     seed: int
     rewards: list[float] = field(default_factory=list)
+    predicted: list[float] = field(default_factory=list)
     gt: list[bool] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
-    terminated: bool = False
+    ended_on_success: bool = False
 
     @property
     def length(self) -> int:
@@ -38,6 +42,23 @@ class Episode:
     @property
     def gt_success(self) -> bool:
         return any(self.gt)
+
+
+class OpenLoopPolicy:
+    """A fixed command sequence for the ``rewards15`` state, in SB3's ``predict`` shape: the step
+    index is read off the history's zero padding (at step t < 15 the first 14 - t entries are 0),
+    and the last command repeats. The best a state without the cube's position can do is such a
+    sequence; evaluating one measures that ceiling (and a scripted grasp checks the evaluation)."""
+
+    def __init__(self, commands) -> None:
+        self.commands = [np.asarray(c, dtype=np.float32) for c in commands]
+        if not self.commands:
+            raise ValueError("OpenLoopPolicy needs at least one command")
+
+    def predict(self, observation, deterministic: bool = True):
+        observation = np.asarray(observation)
+        step = observation.size - 1 - int(np.argmax(observation != 0.0))
+        return self.commands[min(step, len(self.commands) - 1)], None
 
 
 def run_episode(model, env, seed: int, keep_frames: bool = False) -> Episode:
@@ -51,18 +72,20 @@ def run_episode(model, env, seed: int, keep_frames: bool = False) -> Episode:
         action, _ = model.predict(observation, deterministic=True)
         observation, reward, terminated, truncated, info = env.step(action)
         episode.rewards.append(float(reward))
+        episode.predicted.append(float(info["predicted_success"]))
         episode.gt.append(bool(info["is_success"]))
-        episode.terminated = bool(terminated)
+        episode.ended_on_success = bool(info["ended_on_success"])
         done = terminated or truncated
         if keep_frames:
             episode.frames.append(env.unwrapped.camera_frame(*env.unwrapped.settings.env.reward_camera).copy())
     return episode
 
 
-def evaluate(model, env, timesteps: int, seed: int) -> list[Episode]:
-    """Whole episodes (seeds ``seed``, ``seed + 1``, ...) until at least ``timesteps`` steps were taken."""
+def evaluate(model, env, timesteps: int, seed: int, min_episodes: int = 1) -> list[Episode]:
+    """Whole episodes (seeds ``seed``, ``seed + 1``, ...) until at least ``timesteps`` steps were
+    taken and at least ``min_episodes`` episodes were played."""
     episodes, steps = [], 0
-    while steps < timesteps:
+    while steps < timesteps or len(episodes) < min_episodes:
         episode = run_episode(model, env, seed + len(episodes))
         episodes.append(episode)
         steps += episode.length
@@ -73,22 +96,36 @@ def summarize(episodes: list[Episode]) -> dict:
     """The per-policy figures (see the module docstring); all finite."""
     if not episodes:
         raise ValueError("no episodes to summarise")
-    predicted = np.array([e.terminated for e in episodes])
+    predicted = np.array([e.ended_on_success for e in episodes])
     gt = np.array([e.gt_success for e in episodes])
+    low, high = wilson_interval(int(gt.sum()), len(episodes))
     return {
         "episodes": len(episodes),
         "timesteps": int(sum(e.length for e in episodes)),
-        "avg_reward": round(float(np.mean([sum(e.rewards) for e in episodes])), 6),
-        "avg_task_success_pct": round(float(100 * np.mean([e.rewards[-1] for e in episodes])), 6),
+        "avg_reward": round(float(np.mean([sum(e.predicted) for e in episodes])), 6),
+        "avg_env_reward": round(float(np.mean([sum(e.rewards) for e in episodes])), 6),
+        "avg_task_success_pct": round(float(100 * np.mean([e.predicted[-1] for e in episodes])), 6),
         "predicted_success_rate": round(float(predicted.mean()), 6),
         "gt_success_rate": round(float(gt.mean()), 6),
+        "gt_success_ci95": [round(low, 6), round(high, 6)],
         "disagreement_rate": round(float((predicted != gt).mean()), 6),
         "mean_episode_length": round(float(np.mean([e.length for e in episodes])), 3),
     }
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a binomial proportion ``successes / n``."""
+    if n < 1 or not 0 <= successes <= n:
+        raise ValueError(f"need 0 <= successes <= n and n >= 1, got {successes} of {n}")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
 def episodes_csv(episodes: list[Episode]) -> bytes:
     rows = ["episode,seed,reward,final_predicted,length,predicted_success,gt_success"] + [
-        f"{i},{e.seed},{sum(e.rewards):.6f},{e.rewards[-1]:.6f},{e.length},{int(e.terminated)},{int(e.gt_success)}"
+        f"{i},{e.seed},{sum(e.predicted):.6f},{e.predicted[-1]:.6f},{e.length},{int(e.ended_on_success)},"
+        f"{int(e.gt_success)}"
         for i, e in enumerate(episodes)]
     return ("\n".join(rows) + "\n").encode()

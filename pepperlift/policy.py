@@ -58,6 +58,17 @@ class TrainSpec:
     n_envs: int = 1
     replay_buffer_gb: float = 4.0
     torch_threads: int = 2
+    env_deviations: tuple[str, ...] = ()
+
+    @classmethod
+    def from_params(cls, params, algorithm: str, representation: str, seed: int) -> TrainSpec:
+        """The cell (algorithm, representation, seed) of the grid that ``params`` (a ``Params``) configures."""
+        from pepperlift.env import env_deviations
+
+        cfg = params.policy
+        return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
+                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads,
+                   tuple(env_deviations(params.arm, params.env)))
 
     @property
     def name(self) -> str:
@@ -65,7 +76,7 @@ class TrainSpec:
 
     def deviations(self) -> list[str]:
         """How this cell differs from the paper's protocol (empty = paper protocol)."""
-        notes = []
+        notes = list(self.env_deviations)
         if self.timesteps != PAPER_TIMESTEPS:
             notes.append(f"{self.timesteps} training timesteps (paper: {PAPER_TIMESTEPS})")
         if self.hyperparameters:
@@ -205,19 +216,29 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "predicted_success_rate": _mean([float(e["predicted_success"]) for e in episodes]),
         "gt_success_rate": _mean([float(e["gt_success"]) for e in episodes]),
         "mean_episode_length": _mean([e["length"] for e in episodes]),
+        "first_gt_success_step": first_gt_success(episodes),
     }
     return model, log, summary
 
 
+def first_gt_success(episodes: list[dict]) -> int | None:
+    """Timestep at the end of the first training episode with a ground-truth success (None: never)."""
+    return next((int(e["timesteps"]) for e in episodes if e["gt_success"]), None)
+
+
 def _sb3_arguments(hyperparameters: dict, action_space) -> dict:
-    """Our hyperparameter names -> SB3 constructor arguments (``action_noise_sigma`` -> ``action_noise``)."""
-    from stable_baselines3.common.noise import NormalActionNoise
+    """Our hyperparameter names -> SB3 constructor arguments (``action_noise_sigma`` -> Gaussian
+    ``action_noise``, ``ou_noise_sigma`` -> Ornstein-Uhlenbeck ``action_noise``)."""
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 
     arguments = dict(hyperparameters)
+    dims = action_space.shape[0]
     sigma = arguments.pop("action_noise_sigma", None)
     if sigma is not None:
-        dims = action_space.shape[0]
         arguments["action_noise"] = NormalActionNoise(np.zeros(dims), np.full(dims, float(sigma)))
+    sigma = arguments.pop("ou_noise_sigma", None)
+    if sigma is not None:
+        arguments["action_noise"] = OrnsteinUhlenbeckActionNoise(np.zeros(dims), np.full(dims, float(sigma)))
     return arguments
 
 

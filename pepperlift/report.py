@@ -29,16 +29,27 @@ def _stats(values: list[float]) -> dict:
             "min": round(float(np.min(values)), 6), "max": round(float(np.max(values)), 6)}
 
 
+def best_run(runs: list[dict]) -> dict:
+    """The best evaluation of a cell's seeds: highest ground-truth success, then avg. task success,
+    then avg. reward; ties go to the lowest seed."""
+    return max(runs, key=lambda e: (e["gt_success_rate"], e["avg_task_success_pct"], e["avg_reward"], -e["seed"]))
+
+
+def seed_runs(records: list[dict], field: str, value: str, algorithm: str) -> list[dict]:
+    """The records with ``record[field] == value`` of ``algorithm``, one per seed, in seed order."""
+    runs = sorted((r for r in records if r[field] == value and r["algorithm"] == algorithm), key=lambda r: r["seed"])
+    if not runs:
+        raise ValueError(f"no result for {field} {value!r} x {algorithm}")
+    return runs
+
+
 def aggregate(evaluations: list[dict], algorithms, representations) -> dict:
     """Per (representation, algorithm): mean/std over seeds, the best run, the paper's figures."""
     cells = {}
     for rep in representations:
         for algo in algorithms:
-            runs = sorted((e for e in evaluations if e["representation"] == rep and e["algorithm"] == algo),
-                          key=lambda e: e["seed"])
-            if not runs:
-                raise ValueError(f"no evaluation for {algo} x {rep}")
-            best = max(runs, key=lambda e: (e["avg_task_success_pct"], e["avg_reward"], -e["seed"]))
+            runs = seed_runs(evaluations, "representation", rep, algo)
+            best = best_run(runs)
             paper = PAPER_TABLE.get(rep, {}).get(algo)
             cells[f"{algo}-{rep}"] = {
                 "algorithm": algo, "representation": rep, "seeds": [e["seed"] for e in runs],
@@ -47,7 +58,8 @@ def aggregate(evaluations: list[dict], algorithms, representations) -> dict:
                 "deviations": sorted({d for e in runs for d in e["deviations"]}),
                 "test_episodes": [e["episodes"] for e in runs],
                 **{figure: _stats([e[figure] for e in runs]) for figure in FIGURES},
-                "best": {"seed": best["seed"], **{figure: best[figure] for figure in FIGURES}},
+                "best": {"seed": best["seed"], **{figure: best[figure] for figure in FIGURES},
+                         "gt_success_ci95": best["gt_success_ci95"]},
                 "paper": ({"avg_reward": paper[0], "avg_task_success_pct": paper[1]} if paper else None),
             }
     return cells
@@ -77,7 +89,12 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
             paper = cell["paper"] or {}
             for figure in ("avg_reward", "avg_task_success_pct", "gt_success_rate"):
                 stats = cell[figure]
-                row.append(f"{_fmt(cell['best'][figure])} ({_fmt(stats['mean'])} ± {_fmt(stats['std'])}){mark}")
+                interval = ""
+                if figure == "gt_success_rate":
+                    low, high = cell["best"]["gt_success_ci95"]
+                    interval = f" [{_fmt(low)}, {_fmt(high)}]"
+                row.append(f"{_fmt(cell['best'][figure])}{interval} ({_fmt(stats['mean'])} ± "
+                           f"{_fmt(stats['std'])}){mark}")
                 if figure in ("avg_reward", "avg_task_success_pct"):
                     row.append(_fmt(paper[figure]) if figure in paper else "–")
         lines.append("| " + " | ".join(row) + " |")

@@ -59,9 +59,8 @@ class FeatureObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs
 class RewardHistory(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """The last ``length`` predicted rewards, oldest first (the paper's proposed state).
 
-    At reset the history is ``length - 1`` copies of ``pad`` followed by the reward model's
-    prediction for the initial frame (``info["predicted_success"]``); each step appends the
-    step's reward and drops the oldest.
+    At reset the history is ``length - 1`` copies of ``pad`` followed by the reward of the
+    initial frame (``info["reward"]``); each step appends the step's reward and drops the oldest.
     """
 
     def __init__(self, env: gym.Env, length: int = 15, pad: float = 0.0) -> None:
@@ -81,7 +80,7 @@ class RewardHistory(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def reset(self, **kwargs):
         _, info = self.env.reset(**kwargs)
         self.history.clear()
-        self.history.extend([self.pad] * (self.length - 1) + [info["predicted_success"]])
+        self.history.extend([self.pad] * (self.length - 1) + [info["reward"]])
         return self._observation(), info
 
     def step(self, action):

@@ -170,11 +170,24 @@ class RewardModel:
             return np.asarray(self._keras(batch, training=False))
         return self._session.run(None, {self._input: batch})[0]
 
-    def __call__(self, frames: np.ndarray) -> np.ndarray:
-        """Success probabilities of raw RGB frames (n, H, W, 3) or one frame (H, W, 3)."""
+    def frame_logits(self, frames: np.ndarray) -> np.ndarray:
+        """Logits (n, 2) of raw RGB frames (n, H, W, 3)."""
+        return self.logits(np.stack([preprocess(frame, self.size) for frame in np.asarray(frames)]))
+
+    def __call__(self, frames: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+        """Success probabilities of raw RGB frames (n, H, W, 3) or one frame (H, W, 3).
+
+        ``temperature`` T > 1 softens them: softmax(logits / T)[success] (no decision at 0.5 changes).
+        """
         frames = np.asarray(frames)
         single = frames.ndim == 3
-        batch = frames[None] if single else frames
-        images = np.stack([preprocess(frame, self.size) for frame in batch])
-        probability = success_probability(self.logits(images))
+        probability = tempered_probability(self.frame_logits(frames[None] if single else frames), temperature)
         return probability[0] if single else probability
+
+
+def tempered_probability(logits: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    """softmax(logits / temperature)[:, 1]; temperature 1 is exactly the classifier's probability."""
+    if not temperature > 0:
+        raise ValueError(f"temperature must be > 0, got {temperature!r}")
+    logits = np.asarray(logits, dtype=np.float64)
+    return success_probability(logits if temperature == 1.0 else logits / temperature)

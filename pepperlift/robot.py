@@ -41,13 +41,19 @@ class PepperArm:
         self.camera: PinholeCamera = sim.pepper_camera(BOTTOM_CAMERA_LINK, *BOTTOM_CAMERA_FOV_DEG)
         self.low = np.array([config.ranges[j][0] for j in ARM_JOINTS])
         self.high = np.array([config.ranges[j][1] for j in ARM_JOINTS])
-        self.speeds = [config.hand_speed if j == "RHand" else config.joint_speed for j in ARM_JOINTS]
+        self.speeds = np.array([config.hand_speed if j == "RHand" else config.joint_speed for j in ARM_JOINTS])
 
     def home(self) -> None:
         """Teleport the arm to its home pose and hold head, elbow yaw and wrist yaw (unless fixed in the URDF)."""
         names = list(ARM_JOINTS) + list(self._fixed)
         angles = [self.config.home[j] for j in ARM_JOINTS] + list(self._fixed.values())
         self.sim.pepper_teleport(names, angles)
+        self.targets = np.array([self.config.home[j] for j in ARM_JOINTS], dtype=float)
+
+    def delta_targets(self, command) -> np.ndarray:
+        """``delta`` actions: the last targets moved by command x speed x ``action_duration``, within the ranges."""
+        step = np.clip(np.asarray(command, dtype=float), -1.0, 1.0) * self.speeds * self.config.action_duration
+        return np.clip(self.targets + step, self.low, self.high)
 
     def command_to_angles(self, command) -> np.ndarray:
         """Map a command in [-1, 1]^4 (clipped) to target angles within the configured ranges."""
@@ -57,11 +63,18 @@ class PepperArm:
     def angles_to_command(self, angles) -> np.ndarray:
         return 2.0 * (np.asarray(angles, dtype=float) - self.low) / (self.high - self.low) - 1.0
 
+    def travel_seconds(self, targets) -> float:
+        """Time the slowest of the four joints needs to reach ``targets`` at its constant speed
+        (RHand: its opening's change at ``hand_speed``; qiBullet maps the opening ~1:1 to finger radians)."""
+        return float(np.max(np.abs(np.asarray(targets, dtype=float) - self.angles()) / self.speeds))
+
     def drive(self, angles) -> None:
         """Set joint targets; the joints rotate towards them at ``joint_speed`` as the sim steps."""
+        self.targets = np.asarray(angles, dtype=float)
         self.sim.pepper_drive(ARM_JOINTS, angles, self.speeds)
 
     def teleport(self, angles) -> None:
+        self.targets = np.asarray(angles, dtype=float)
         self.sim.pepper_teleport(ARM_JOINTS, angles)
 
     def angles(self) -> np.ndarray:

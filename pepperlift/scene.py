@@ -19,6 +19,7 @@ class GrabLiftScene:
     def __init__(self, scene: SceneConfig, camera: CameraConfig, arm: ArmConfig, grasp: GraspConfig) -> None:
         self.config, self.camera_config, self.arm_config, self.grasp = scene, camera, arm, grasp
         self.steps_per_action = arm.steps_per_action(scene.physics_hz)
+        self.max_steps_per_action = arm.max_steps_per_action(scene.physics_hz)
         self.sim: Simulator | None = None
         self._build(np.random.default_rng(0))
 
@@ -40,10 +41,27 @@ class GrabLiftScene:
         """A fresh world: arm at home, cubes placed from ``rng``, settled for ``settle_steps``."""
         self._build(rng)
 
-    def act(self, command) -> None:
-        """One RL action: set targets from a [-1, 1]^4 command, then simulate ``action_duration``."""
-        self.arm.drive(self.arm.command_to_angles(command))
-        self.sim.step(self.steps_per_action)
+    def act(self, command) -> int:
+        """One RL action: set targets from a [-1, 1]^4 command, then simulate; return the physics steps.
+
+        ``incremental``: ``action_duration`` of motion towards the targets. ``reach``: as long as the
+        slowest joint needs to reach its target at constant speed, at most ``max_action_duration``.
+        ``delta``: the command is each joint's velocity (x its speed) for ``action_duration``.
+        """
+        mode = self.arm_config.action_mode
+        if mode == "reach":
+            return self.reach(self.arm.command_to_angles(command))
+        targets = self.arm.delta_targets(command) if mode == "delta" else self.arm.command_to_angles(command)
+        self.move(targets, self.steps_per_action)
+        return self.steps_per_action
+
+    def reach(self, angles) -> int:
+        """Drive the arm to joint ``angles`` at constant speed, for as long as the slowest joint needs
+        (at most ``max_action_duration``); return the physics steps taken."""
+        seconds = self.arm.travel_seconds(angles)
+        steps = int(np.clip(np.ceil(seconds * self.config.physics_hz), 1, self.max_steps_per_action))
+        self.move(angles, steps)
+        return steps
 
     def move(self, angles, steps: int) -> None:
         """Drive the arm towards joint ``angles`` for ``steps`` physics steps (scripted motions)."""

@@ -33,7 +33,9 @@ arm:
   home: {RShoulderPitch: 0.3, RElbowRoll: 0.00872665, RHand: 0.98, RShoulderRoll: -0.00872665}
   joint_speed: 1.0         # rad/s, constant (capped by each joint's own limit)
   hand_speed: 6.0          # rad/s of the finger joints that RHand drives
-  action_duration: 0.1     # simulated seconds per action
+  action_duration: 0.1     # simulated seconds per action (action_mode incremental)
+  action_mode: incremental # incremental: move towards the target for action_duration; reach: until there
+  max_action_duration: 1.0 # reach: at most this many simulated seconds per action
   elbow_yaw: 0.0
   wrist_yaw: 0.0
   hand_friction: 1.5
@@ -73,6 +75,7 @@ capture:                   # the labelled dataset (stage capture -> data/capture
   random_frames_per_episode: 20
   near_cube_fraction: 0.3
   moved_cube_fraction: 0.25
+  rollout_fraction: 0.3    # random episodes that roll out random reach actions (cubes pushed, knocked off)
   max_penetration: 0.004
   visible_pixels: 150       # of the held cube in a success frame (at 320x240)
   max_episodes: 2000
@@ -98,6 +101,8 @@ env:                       # the Gymnasium env PepperGrabLift-v0
   max_episode_steps: 50    # the paper: no grasp after 50 actions = failure, new episode
   success_threshold: 0.9   # episode terminates when the predicted success reaches this
   reward_camera: [160, 120] # the mouth camera renders the reward frame at the classifier's input size
+  reward_temperature: 1.0  # reward = softmax(logits / T)[success]; 1 = the classifier's probability (paper)
+  success_bootstrap: false # true: a predicted success ends the episode as truncated (value bootstrapped)
 
 representations:           # resources of the state representations (stage prepare_representation)
   pca:                     # pca50: fitted on classifier.train_sessions only
@@ -128,6 +133,33 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
 
 evaluation:                # deterministic actions in fresh episodes seeded evaluation.seed + k
   timesteps: 500           # the paper: 10000
+  min_episodes:            # and at least this many episodes per policy (GT success known to +- 10 % at 100)
+    pixels_320x240: 20
+    pixels_160x120: 20
+    pixels_80x60: 20
+    embeddings: 20
+    pca50: 20
+    rewards15: 100
   seed: 100000
   filmstrip_representations: [rewards15, pca50, pixels_80x60]
   filmstrip_columns: 6
+
+ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro ablation/dvc.yaml`)
+  representation: rewards15
+  algorithms: [ddpg, td3]
+  seeds: [0, 1, 2]
+  timesteps: 10000         # the paper's budget
+  validation_seed: 200000  # validation episodes: seeds 200000 + k (test episodes: evaluation.seed + k)
+  validation_episodes: 30
+  settings:                # name -> overrides merged over these params (sections arm, env, policy)
+    sb3_defaults: {}
+    noise: {policy: {hyperparameters: {action_noise_sigma: 0.3}}}
+    reach_t3_boot_noise:
+      arm: {action_mode: reach}
+      env: {reward_temperature: 3.0, success_bootstrap: true}
+      policy: {hyperparameters: {action_noise_sigma: 0.3}}
+    delta_t3_boot_noise:
+      arm: {action_mode: delta}
+      env: {reward_temperature: 3.0, success_bootstrap: true}
+      policy: {hyperparameters: {action_noise_sigma: 0.3}}
+  run: [sb3_defaults, noise, reach_t3_boot_noise, delta_t3_boot_noise]

@@ -35,4 +35,5 @@ policy:
   hyperparameters: {learning_starts: 50, batch_size: 16}
 evaluation:
   timesteps: 30
+  min_episodes: {pixels_320x240: 1, pixels_160x120: 1, pixels_80x60: 1, embeddings: 1, pca50: 1, rewards15: 2}
   filmstrip_representations: [rewards15]

@@ -35,7 +35,8 @@ def main() -> None:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     try:
-        episodes = evaluate(model, env, params.evaluation.timesteps, params.evaluation.seed)
+        episodes = evaluate(model, env, params.evaluation.timesteps, params.evaluation.seed,
+                            params.evaluation.min_episodes[spec.representation])
     finally:
         env.close()
     summary = {"cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation,

@@ -17,7 +17,7 @@ from pepperlift.env import EnvSettings
 from pepperlift.evaluation import run_episode
 from pepperlift.io import atomic_write_bytes, write_json, write_png
 from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, build_env, load_policy
-from pepperlift.report import aggregate, curves_plot, filmstrip, success_plot, table_markdown
+from pepperlift.report import aggregate, best_run, curves_plot, filmstrip, success_plot, table_markdown
 
 OUT = ROOT / "reports" / "results"
 
@@ -31,7 +31,7 @@ def main() -> None:
     params = load_params()
     exit_cleanly_on_sigterm()
     cfg = params.policy
-    specs = [TrainSpec(a, r, s, cfg.timesteps[r]) for a in cfg.algorithms for r in cfg.representations
+    specs = [TrainSpec.from_params(params, a, r, s) for a in cfg.algorithms for r in cfg.representations
              for s in cfg.seeds]
     try:
         evaluations = [json.loads((ROOT / "metrics" / "eval" / f"{s.name}.json").read_text()) for s in specs]
@@ -63,23 +63,29 @@ def main() -> None:
     settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
     filmed = {}
     for rep in params.evaluation.filmstrip_representations:
-        best = max((e for e in evaluations if e["representation"] == rep),
-                   key=lambda e: (e["avg_task_success_pct"], e["avg_reward"], e["algorithm"], -e["seed"]))
+        best = best_run([e for e in evaluations if e["representation"] == rep])
+        rows = _read_csv(ROOT / "reports" / "eval" / f"{best['cell']}.csv")
         try:
             model, _ = load_policy(ROOT / "models" / "policies" / best["cell"])
         except ArtifactError as error:
             print(f"error: {error}", file=sys.stderr)
             raise SystemExit(2) from None
         env = build_env(settings, rep, ROOT / "models" / "representations" / rep)
+        filmed[rep] = {"cell": best["cell"]}
         try:
-            episode = run_episode(model, env, params.evaluation.seed, keep_frames=True)
+            for outcome, flag in (("success", "1"), ("failure", "0")):
+                seed = next((int(r["seed"]) for r in rows if r["gt_success"] == flag), None)
+                if seed is None:  # no test episode with this outcome
+                    continue
+                episode = run_episode(model, env, seed, keep_frames=True)
+                write_png(ROOT / "reports" / "filmstrips" / f"{rep}-{outcome}.png",
+                          filmstrip(episode.frames, episode.rewards, episode.gt, params.evaluation.filmstrip_columns,
+                                    f"{best['cell']} seed {seed}"))
+                filmed[rep][outcome] = {"episode_seed": seed, "length": episode.length,
+                                        "gt_success": episode.gt_success,
+                                        "rewards": [round(r, 6) for r in episode.rewards]}
         finally:
             env.close()
-        write_png(ROOT / "reports" / "filmstrips" / f"{rep}.png",
-                  filmstrip(episode.frames, episode.rewards, episode.gt, params.evaluation.filmstrip_columns,
-                            best["cell"]))
-        filmed[rep] = {"cell": best["cell"], "episode_seed": params.evaluation.seed, "length": episode.length,
-                       "rewards": [round(r, 6) for r in episode.rewards]}
 
     reduced = [c for c in cells.values() if not c["paper_protocol"]]
     write_json(ROOT / "metrics" / "results.json", {
@@ -95,9 +101,11 @@ def main() -> None:
         f"Paper: Table 1 of the paper. Test: {params.evaluation.timesteps} timesteps per policy "
         f"(paper: {PAPER_TIMESTEPS}), deterministic actions, episode k seeded {params.evaluation.seed} + k.",
         "",
-        "Avg. reward = mean episode return (sum of predicted rewards). Avg. task success (%) = 100 x mean predicted "
-        "success probability at each episode's last step (our reading of the paper's metric). GT success rate = "
-        "fraction of test episodes in which the simulator's ground truth (cube held and lifted) held.",
+        "Avg. reward = mean episode sum of the reward model's success probabilities. Avg. task success (%) = 100 x "
+        "mean predicted success probability at each episode's last step (our reading of the paper's metric). "
+        "GT success rate = fraction of test episodes in which the simulator's ground truth (cube held and lifted) "
+        "held, with the best run's 95 % Wilson interval in brackets. "
+        f"Test episodes per policy: at least {dict(params.evaluation.min_episodes)}.",
         "",
         table_markdown(cells, cfg.algorithms, cfg.representations),
     ]
@@ -108,8 +116,10 @@ def main() -> None:
     lines += ["Embeddings: EfficientNet-Lite0 (ImageNet, 1280-d) unless `representations.embedding.backbone` is "
               "resnet50; the paper used Keras ResNet50 (2048-d), whose weights cannot be downloaded here.", "",
               "Plots: `reports/results/training_curves.png`, `reports/results/test_curves.png`, "
-              "`reports/results/success_by_representation.png`. Filmstrips (best policy, first test episode): "
-              + ", ".join(f"`reports/filmstrips/{rep}.png` ({info['cell']})" for rep, info in filmed.items()) + ".",
+              "`reports/results/success_by_representation.png`. Filmstrips (best policy: its first GT-successful "
+              "and first failed test episode, each frame captioned with its reward, GT = ground truth held): "
+              + ", ".join(f"`reports/filmstrips/{rep}-{outcome}.png` ({info['cell']})" for rep, info in filmed.items()
+                          for outcome in ("success", "failure") if outcome in info) + ".",
               "", f"Machine: {platform.machine()}, Python {platform.python_version()}.", ""]
     atomic_write_bytes(ROOT / "reports" / "results.md", "\n".join(lines).encode())
     print("\n".join(lines))

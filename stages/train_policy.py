@@ -33,8 +33,7 @@ def parse_cell(params) -> TrainSpec:
         if value not in allowed:
             print(f"error: {value!r} is not in policy.{key} {list(allowed)}", file=sys.stderr)
             raise SystemExit(2)
-    return TrainSpec(args.algo, args.representation, args.seed, cfg.timesteps[args.representation],
-                     dict(cfg.hyperparameters), cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads)
+    return TrainSpec.from_params(params, args.algo, args.representation, args.seed)
 
 
 def main() -> None:

@@ -118,3 +118,21 @@ def test_interrupted_capture_stage_leaves_no_partial_output_and_reruns(tmp_path,
     assert rerun.returncode == 0, rerun.stderr[-2000:]
     assert sorted(p.name for p in (repo / "data" / "capture").iterdir()) == ["session_00", "session_01", "session_02"]
     assert (repo / "metrics" / "capture.json").is_file()
+
+
+def test_rollout_frames_move_the_arm_with_physics_and_carry_ground_truth_labels(smoke_params):
+    import numpy as np
+
+    sampler = capture.SessionSampler(smoke_params, 0)
+    try:
+        sampler.scene.reset(np.random.default_rng(5))
+        start = {c.name: c.position for c in sampler.scene.state().cubes}
+        samples = list(sampler.rollout_episode(7, np.random.default_rng(11)))
+        moved = any(c.position != start[c.name] for s in samples for c in s.state.cubes)
+    finally:
+        sampler.close()
+    assert len(samples) == smoke_params.capture.random_frames_per_episode
+    assert all(s.kind == "rollout" and s.intended == 0 and s.episode == 7 for s in samples)
+    assert all(s.label == int(is_success(s.state, smoke_params.grasp)) for s in samples)
+    assert len({s.angles for s in samples}) == len(samples), "each random reach action moves the arm"
+    assert moved, "time passes in a rollout: the sweeping hand disturbs a cube"

@@ -71,15 +71,19 @@ def test_committed_params_yaml_is_a_generated_profile():
     ("representations.embedding.backbone", "resnet50", "representations.embedding.resnet50_weights"),
     ("representations.pca.max_images", 10, "representations.pca.max_images"),
     ("policy", KeyError, "policy"),                                       # missing section
+    ("policy.hyperparameters", {"action_noise_sigma": 0.3, "ou_noise_sigma": 0.3}, "policy.hyperparameters"),
+    ("arm.action_mode", "teleport", "arm.action_mode"),                  # unknown action mode
+    ("env.reward_temperature", 0.0, "env.reward_temperature"),          # zero temperature
+    ("env.success_bootstrap", "yes", "env.success_bootstrap"),          # string for bool
+    ("evaluation.min_episodes.rewards15", KeyError, "evaluation.min_episodes"),  # no count for a cell
+    ("ablation.run", ["sb3_defaults", "missing"], "ablation.run"),       # names no setting
+    ("ablation.settings.noise", {"capture": {"sessions": 2}}, "ablation.settings"),  # not a lever section
+    ("ablation.validation_seed", 100000, "ablation.validation_seed"),    # the test seeds
 ])
 def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
     with pytest.raises(ConfigError) as error:
         parse_params(broken(default_raw, path, value))
     assert f"params.yaml: {key}" in str(error.value)
-
-
-def test_yaml_11_float_string_really_is_a_string():
-    assert yaml.safe_load("x: 1e-3")["x"] == "1e-3"
 
 
 def test_deep_merge_overrides_leaves_and_keeps_siblings():

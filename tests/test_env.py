@@ -84,7 +84,7 @@ def test_rewards15_holds_exactly_the_last_15_rewards(env_settings, resources):
     env = _env(env_settings, resources, "rewards15")
     try:
         observation, info = env.reset(seed=2)
-        expected = [0.0] * 14 + [info["predicted_success"]]
+        expected = [0.0] * 14 + [info["reward"]]
         np.testing.assert_array_equal(observation, np.asarray(expected, np.float32))
         for step, action in enumerate(_actions(20), start=1):
             observation, reward, terminated, truncated, info = env.step(action)
@@ -100,23 +100,24 @@ def test_info_carries_prediction_and_ground_truth(env_settings, resources):
     env = _env(env_settings, resources, "rewards15")
     try:
         env.reset(seed=0)
-        _, reward, _, _, info = env.step(_actions(1)[0])
-        assert info["predicted_success"] == reward
-        assert info["is_success"] is env.unwrapped.scene.is_success()
+        _, reward, terminated, _, info = env.step(_actions(1)[0])
+        assert info["predicted_success"] == info["reward"] == reward  # temperature 1: the probability itself
+        assert info["ended_on_success"] is terminated is (reward >= env_settings.env.success_threshold)
+        assert info["is_success"] is False  # one action from home cannot grasp and lift a cube
     finally:
         env.close()
 
 
 def test_time_limit_comes_from_registration_and_params(env_settings, smoke_params):
-    env = make(env_settings)
+    never = env_settings.env.model_copy(update={"success_threshold": 1.0})  # float32 softmax stays below 1
+    env = make(type(env_settings)(**{**env_settings.__dict__, "env": never}))
     try:
         assert env.spec.id == ENV_ID and env.spec.max_episode_steps == smoke_params.env.max_episode_steps
         env.reset(seed=0)
         hold_still = np.zeros(4, np.float32)
         for step in range(1, smoke_params.env.max_episode_steps + 1):
-            _, _, terminated, truncated, _ = env.step(hold_still)
-            if terminated:
-                pytest.skip("the smoke reward model predicted success before the time limit")
+            _, reward, terminated, truncated, _ = env.step(hold_still)
+            assert not terminated and reward < 1.0
             assert truncated == (step == smoke_params.env.max_episode_steps)
     finally:
         env.close()

@@ -110,7 +110,7 @@ def repo(tmp_path_factory):
 def test_repro_runs_every_stage_and_leaves_a_clean_status(repo):
     root = repo["root"]
     assert ran(repo["first"]) == stage_names(root)
-    assert "up to date" in dvc(root, "status").stdout
+    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
 def test_second_repro_runs_no_stage(repo):
@@ -164,7 +164,13 @@ def test_results_have_the_full_schema_and_the_report_every_cell(repo):
     for name in ("training_curves.png", "test_curves.png", "success_by_representation.png"):
         assert (root / "reports" / "results" / name).stat().st_size > 1000
     for rep in params["evaluation"]["filmstrip_representations"]:
-        assert (root / "reports" / "filmstrips" / f"{rep}.png").is_file()
+        filmed = results["filmstrips"][rep]
+        outcomes = {o for o in ("success", "failure") if o in filmed}
+        assert outcomes, filmed  # every test episode is one or the other
+        for outcome in ("success", "failure"):
+            assert (root / "reports" / "filmstrips" / f"{rep}-{outcome}.png").is_file() == (outcome in outcomes)
+            if outcome in outcomes:
+                assert filmed[outcome]["gt_success"] == (outcome == "success")
 
 
 def test_every_trained_policy_loads_and_acts(repo):
@@ -212,7 +218,7 @@ def test_a_reward_export_param_reruns_only_the_export(repo):
     root = repo["root"]
     edit_params(root, "reward.latency_repeats", 7)
     assert ran(dvc(root, "repro")) == {"export_reward"}  # the re-export is byte-identical
-    assert "up to date" in dvc(root, "status").stdout
+    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
 BAD_PARAMS = [
@@ -262,8 +268,8 @@ def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(repo):
         shutil.rmtree(backup)
     assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
     assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
-    dvc(root, "checkout")
-    assert "up to date" in dvc(root, "status").stdout
+    dvc(root, "checkout", "dvc.yaml")
+    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
 def _cell_outputs(root: Path) -> list[Path]:
@@ -299,7 +305,7 @@ def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
     # The locked outputs are still in DVC's cache, so `dvc repro` checks them out instead of retraining.
     assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
     assert all(path.exists() for path in _cell_outputs(root))
-    assert "up to date" in dvc(root, "status").stdout
+    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
     if signum == signal.SIGINT:  # really retrain once: same seed, same machine -> the same episodes (2 envs)
         leftover = root / "reports" / "policies" / f".{CELL}.killed"  # what a SIGKILLed run leaves behind
         leftover.mkdir()
@@ -308,7 +314,7 @@ def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
         assert (root / "models" / "policies" / CELL / "episodes.csv").read_text() == episodes
         assert not leftover.exists()
         dvc(root, "repro")  # policy.zip's own zip timestamps differ, so its evaluation and the report re-run
-        assert "up to date" in dvc(root, "status").stdout
+        assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
 def test_failure_after_partial_outputs_leaves_nothing(repo):
@@ -323,7 +329,7 @@ def test_failure_after_partial_outputs_leaves_nothing(repo):
     finally:
         metrics.rmdir()
     assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
-    assert "up to date" in dvc(root, "status").stdout
+    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
 def _damage(path: Path) -> None:
@@ -338,7 +344,7 @@ def test_truncated_policy_zip_is_a_clear_error_without_metrics(repo):
     result = run(root, sys.executable, "stages/evaluate_policy.py", *CELL_ARGS, check=False, timeout=300)
     assert result.returncode == 2 and "policy.zip: sha256" in result.stderr and "does not match" in result.stderr
     assert not (root / "metrics" / "eval" / f"{CELL}.json").exists()
-    dvc(root, "checkout", "--force")
+    dvc(root, "checkout", "--force", "dvc.yaml")
     assert ran_or_restored(dvc(root, "repro")) == {f"evaluate_policy@{CELL[:-3]}-0"}
     assert (root / "metrics" / "eval" / f"{CELL}.json").is_file()
 
@@ -354,9 +360,9 @@ def test_damaged_reward_model_is_a_clear_error_without_outputs(repo, damage):
     result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
     assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
     assert not any(path.exists() for path in _cell_outputs(root))
-    dvc(root, "checkout", "--force")
+    dvc(root, "checkout", "--force", "dvc.yaml")
     assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
-    assert "up to date" in dvc(root, "status").stdout
+    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
 def test_truncated_image_is_a_clear_error_listing_the_file(repo):
@@ -368,8 +374,8 @@ def test_truncated_image_is_a_clear_error_listing_the_file(repo):
     result = run(root, sys.executable, "stages/train_classifier.py", "--epochs", str(epochs), "--batch-size",
                  str(batch), check=False, timeout=300)
     assert result.returncode == 2 and image.name in result.stderr
-    dvc(root, "checkout", "--force")
-    assert "up to date" in dvc(root, "status").stdout
+    dvc(root, "checkout", "--force", "dvc.yaml")
+    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
 def test_rebuild_from_scratch_restores_identical_images(repo):

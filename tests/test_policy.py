@@ -117,3 +117,18 @@ def test_built_env_keeps_numpy_blas_to_one_thread_and_leaves_torch_alone(env_set
     blas = [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
     assert blas and set(blas) == {1}
     assert torch.get_num_threads() == torch_threads
+
+
+def test_noise_hyperparameters_become_sb3_action_noise():
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+    from pepperlift.policy import _sb3_arguments
+
+    space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+    normal = _sb3_arguments({"action_noise_sigma": 0.3, "tau": 0.01}, space)
+    assert isinstance(normal["action_noise"], NormalActionNoise) and normal["tau"] == 0.01
+    np.testing.assert_array_equal(normal["action_noise"]._sigma, np.full(4, 0.3))
+    ou = _sb3_arguments({"ou_noise_sigma": 0.5}, space)
+    assert isinstance(ou["action_noise"], OrnsteinUhlenbeckActionNoise) and "ou_noise_sigma" not in ou
+    np.testing.assert_array_equal(ou["action_noise"]._sigma, np.full(4, 0.5))
+    assert "action_noise" not in _sb3_arguments({}, space)

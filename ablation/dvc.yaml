@@ -1,0 +1,76 @@
+# The lever study of issue "Policies that really lift the cube": `dvc repro ablation/dvc.yaml`
+# (after the main pipeline has built models/reward). One rewards15 policy per
+# (setting, algorithm, seed) in params.yaml's `ablation` section, scored on validation episodes;
+# then metrics/ablation.json and reports/ablation.md (winner chosen on validation, never test).
+vars:
+  - ../params.yaml:ablation
+stages:
+  ablation_cell:
+    matrix:
+      setting: ${ablation.run}
+      algo: ${ablation.algorithms}
+      seed: ${ablation.seeds}
+    wdir: ..
+    cmd: python stages/ablation_cell.py --setting ${item.setting} --algo ${item.algo} --seed ${item.seed}
+    deps:
+      - stages/ablation_cell.py
+      - stages/common.py
+      - pepperlift/config.py
+      - pepperlift/evaluation.py
+      - pepperlift/policy.py
+      - pepperlift/env.py
+      - pepperlift/representations.py
+      - pepperlift/artifacts.py
+      - pepperlift/reward.py
+      - pepperlift/classifier.py
+      - pepperlift/scene.py
+      - pepperlift/sim.py
+      - pepperlift/meshes.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/io.py
+      - pepperlift/assets
+      - models/reward
+      - models/representations/rewards15
+    params:
+      - scene
+      - camera
+      - arm
+      - grasp
+      - env
+      - reward.runtime
+      - policy.hyperparameters
+      - policy.n_envs
+      - policy.replay_buffer_gb
+      - policy.torch_threads
+      - ablation.representation
+      - ablation.timesteps
+      - ablation.validation_seed
+      - ablation.validation_episodes
+      - ablation.settings.${item.setting}
+    # Plain outputs, not `metrics:`: `dvc metrics show` stays the main pipeline's until the study has run
+    # (read these with `dvc metrics show metrics/ablation.json` or reports/ablation.md).
+    outs:
+      - models/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}
+      - metrics/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json:
+          cache: false
+
+  ablation_report:
+    wdir: ..
+    cmd: python stages/ablation_report.py
+    deps:
+      - stages/ablation_report.py
+      - stages/common.py
+      - pepperlift/ablation.py
+      - pepperlift/report.py
+      - pepperlift/sheets.py
+      - pepperlift/io.py
+      - pepperlift/config.py
+      - metrics/ablation
+    params:
+      - ablation
+    outs:
+      - metrics/ablation.json:
+          cache: false
+      - reports/ablation.md:
+          cache: false

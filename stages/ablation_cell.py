@@ -1,0 +1,81 @@
+"""Stage ablation_cell (ablation/dvc.yaml, a matrix cell): one lever setting x algorithm x seed.
+
+Trains ``ablation.representation`` for ``ablation.timesteps`` with the setting's overrides merged
+over params, then plays ``ablation.validation_episodes`` deterministic validation episodes
+(seeded ``ablation.validation_seed + k``, never the test seeds). Writes
+models/ablation/<cell>/ (policy + episodes.csv) and metrics/ablation/<cell>.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+import yaml
+
+from common import ROOT, exit_cleanly_on_sigterm, load_params
+from pepperlift.artifacts import ArtifactError
+from pepperlift.config import ConfigError, apply_overrides, parse_params
+from pepperlift.env import EnvSettings
+from pepperlift.evaluation import evaluate, summarize
+from pepperlift.io import write_json
+from pepperlift.policy import ALGORITHMS, TrainSpec, build_env, first_gt_success, save_policy, train_policy
+from pepperlift.representations import get as get_representation
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--setting", required=True)
+    parser.add_argument("--algo", required=True, choices=sorted(ALGORITHMS))
+    parser.add_argument("--seed", type=int, required=True)
+    args = parser.parse_args()
+    base = load_params()
+    cfg = base.ablation
+    if args.setting not in cfg.settings:
+        print(f"error: setting {args.setting!r} is not in ablation.settings {sorted(cfg.settings)}", file=sys.stderr)
+        raise SystemExit(2)
+    try:
+        get_representation(cfg.representation)
+        raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+        params = parse_params(apply_overrides(raw, cfg.settings[args.setting]),
+                              source=f"params.yaml + ablation.settings.{args.setting}")
+    except (ConfigError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    exit_cleanly_on_sigterm()
+    spec = dataclasses.replace(TrainSpec.from_params(params, args.algo, cfg.representation, args.seed),
+                               timesteps=cfg.timesteps)
+    cell = f"{args.setting}-{spec.name}"
+    settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
+    resource = ROOT / "models" / "representations" / cfg.representation
+    try:
+        model, log, summary = train_policy(spec, settings, resource, progress=lambda steps, episodes: print(
+            f"{cell}: {steps} steps, {episodes} episodes", flush=True))
+        save_policy(model, ROOT / "models" / "ablation" / cell, spec, {"episodes.csv": log.csv()})
+        env = build_env(settings, cfg.representation, resource)
+        try:
+            episodes = evaluate(model, env, 1, cfg.validation_seed, cfg.validation_episodes)
+        finally:
+            env.close()
+    except ArtifactError as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    validation = summarize(episodes)
+    write_json(ROOT / "metrics" / "ablation" / f"{cell}.json", {
+        "cell": cell, "setting": args.setting, "overrides": cfg.settings[args.setting],
+        "algorithm": args.algo, "seed": args.seed, "timesteps": summary["timesteps"],
+        "train_seconds": summary["train_seconds"], "deviations": summary["deviations"],
+        "train": {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
+                                                "mean_episode_reward", "mean_episode_length")},
+        "first_gt_success_step": first_gt_success(log.episodes),
+        "validation": {"seed": cfg.validation_seed, **validation},
+    })
+    print(f"{cell}: validation GT success {validation['gt_success_rate']:.3f} "
+          f"(predicted {validation['predicted_success_rate']:.3f}) over {validation['episodes']} episodes; "
+          f"training GT {summary['gt_success_rate']:.3f}, first at step {first_gt_success(log.episodes)}, "
+          f"{summary['train_seconds']} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,32 @@
+"""Stage ablation_report (ablation/dvc.yaml): metrics/ablation.json and reports/ablation.md from every cell."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from common import ROOT, load_params
+from pepperlift.ablation import aggregate, markdown, winner
+from pepperlift.io import atomic_write_bytes, write_json
+
+
+def main() -> None:
+    cfg = load_params().ablation
+    names = [f"{s}-{a}-{cfg.representation}-s{seed}" for s in cfg.run for a in cfg.algorithms for seed in cfg.seeds]
+    try:
+        cells = [json.loads((ROOT / "metrics" / "ablation" / f"{name}.json").read_text()) for name in names]
+    except (OSError, ValueError) as error:
+        print(f"error: cannot read an ablation cell: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    rows = aggregate(cells, list(cfg.run), list(cfg.algorithms))
+    chosen = winner(rows, list(cfg.run))
+    write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
+                                                   "validation_seed": cfg.validation_seed, "chosen": chosen,
+                                                   "rows": rows})
+    text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed)
+    atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,168 @@
+"""The learning levers (reward temperature, success bootstrap, reach actions, noise), evaluation
+with ground truth, and the ablation's aggregation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pepperlift.ablation import aggregate, winner
+from pepperlift.env import EnvSettings, env_deviations, make
+from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, summarize, wilson_interval
+from pepperlift.representations import wrap
+from pepperlift.reward import tempered_probability
+from pepperlift.scene import GrabLiftScene
+
+
+def _settings(base: EnvSettings, arm: dict | None = None, env: dict | None = None) -> EnvSettings:
+    return EnvSettings(base.scene, base.camera, base.arm.model_copy(update=arm or {}), base.grasp,
+                       base.env.model_copy(update=env or {}), base.reward_model, base.reward_runtime)
+
+
+def _grasp_angles(demo) -> list[list[float]]:
+    """The scripted grasp as three reach actions: descend with the hand open, close, lift."""
+    return [[demo.grasp_pitch, demo.elbow_roll, demo.open_hand, demo.shoulder_roll],
+            [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, demo.shoulder_roll],
+            [demo.lift_pitch, demo.elbow_roll, demo.closed_hand, demo.shoulder_roll]]
+
+
+def test_temperature_softens_the_reward_but_not_the_success_decision(env_settings):
+    env = make(_settings(env_settings, env={"reward_temperature": 3.0}))
+    try:
+        env.reset(seed=0)
+        _, reward, _, _, info = env.step(np.zeros(4, np.float32))
+        logits = env.unwrapped.reward_model.frame_logits(env.unwrapped.camera_frame(160, 120)[None])
+        assert reward == info["reward"] == pytest.approx(float(tempered_probability(logits, 3.0)[0]), abs=1e-7)
+        assert info["predicted_success"] == pytest.approx(float(tempered_probability(logits)[0]), abs=1e-7)
+        assert info["ended_on_success"] == (info["predicted_success"] >= env_settings.env.success_threshold)
+        # Tempering moves a probability towards 0.5 and keeps it on its side of 0.5.
+        p, q = info["predicted_success"], reward
+        assert (p < 0.5 and p < q < 0.5) or (p > 0.5 and 0.5 < q < p) or p == q == 0.5
+    finally:
+        env.close()
+    np.testing.assert_array_equal(tempered_probability([[0.0, 3.0]], 3.0), tempered_probability([[0.0, 1.0]]))
+    with pytest.raises(ValueError, match="temperature must be > 0"):
+        tempered_probability([[0.0, 1.0]], 0.0)
+
+
+@pytest.mark.parametrize("bootstrap", [False, True])
+def test_predicted_success_ends_the_episode_as_terminal_or_truncated(env_settings, bootstrap):
+    env = make(_settings(env_settings, env={"success_threshold": 1e-12, "success_bootstrap": bootstrap}))
+    try:
+        env.reset(seed=0)
+        _, _, terminated, truncated, info = env.step(np.zeros(4, np.float32))
+        assert info["ended_on_success"] is True
+        assert (terminated, truncated) == (not bootstrap, bootstrap)
+    finally:
+        env.close()
+
+
+def test_reach_actions_last_the_travel_time_and_three_of_them_grasp(smoke_params):
+    arm = smoke_params.arm.model_copy(update={"action_mode": "reach"})
+    with GrabLiftScene(smoke_params.scene, smoke_params.camera, arm, smoke_params.grasp) as scene:
+        scene.reset(np.random.default_rng(2))
+        first, *rest = _grasp_angles(smoke_params.demo)
+        # Home pitch 0.3 -> 0.5 at 1 rad/s: 0.2 s = 48 physics steps at 240 Hz (the hand is already open).
+        assert scene.act(scene.arm.angles_to_command(first)) == 48
+        assert not scene.is_success()
+        for angles in rest:
+            scene.act(scene.arm.angles_to_command(angles))
+        assert scene.is_success()
+        # A target beyond max_action_duration is cut off there.
+        far = scene.arm.angles_to_command([1.2, 1.2, 0.98, -0.8])
+        assert scene.act(far) == arm.max_steps_per_action(smoke_params.scene.physics_hz)
+    with GrabLiftScene(smoke_params.scene, smoke_params.camera, smoke_params.arm, smoke_params.grasp) as scene:
+        scene.reset(np.random.default_rng(2))
+        assert scene.act(scene.arm.angles_to_command(first)) == smoke_params.arm.steps_per_action(240)
+
+
+def test_delta_actions_move_each_target_by_command_times_speed(smoke_params):
+    arm = smoke_params.arm.model_copy(update={"action_mode": "delta"})
+    with GrabLiftScene(smoke_params.scene, smoke_params.camera, arm, smoke_params.grasp) as scene:
+        scene.reset(np.random.default_rng(2))
+        home = np.array([arm.home[j] for j in ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])
+        assert scene.act(np.zeros(4)) == arm.steps_per_action(smoke_params.scene.physics_hz)
+        np.testing.assert_allclose(scene.arm.targets, home)
+        scene.act(np.array([1.0, 0.0, -0.5, 0.0]))
+        np.testing.assert_allclose(scene.arm.targets, home + [0.1, 0.0, -0.3, 0.0])
+        scene.act(np.array([0.0, -1.0, 0.0, 1.0]))  # elbow and shoulder roll start at their range limits
+        np.testing.assert_allclose(scene.arm.targets, home + [0.1, 0.0, -0.3, 0.0])
+        # The scripted grasp as delta actions: descend 2, close 2, lift 4.
+        scene.reset(np.random.default_rng(2))
+        for command in [[1, 0, 0, 0]] * 2 + [[0, 0, -1, 0]] * 2 + [[-1, 0, 0, 0]] * 4:
+            scene.act(np.array(command, float))
+        assert scene.is_success()
+
+
+def test_evaluation_scores_a_scripted_grasp_1_and_holding_still_0(env_settings, smoke_params, resources):
+    settings = _settings(env_settings, arm={"action_mode": "reach"})
+    env = wrap(make(settings), "rewards15", resources / "rewards15")
+    try:
+        arm = env.unwrapped.scene.arm
+        grasp = OpenLoopPolicy([arm.angles_to_command(a) for a in _grasp_angles(smoke_params.demo)])
+        still = OpenLoopPolicy([arm.angles_to_command([smoke_params.arm.home[j] for j in
+                                                        ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])])
+        grasped = summarize(evaluate(grasp, env, 1, 2, min_episodes=4))  # seeds 2..5
+        held = summarize(evaluate(still, env, 1, 2, min_episodes=2))
+    finally:
+        env.close()
+    assert grasped["episodes"] == 4 and grasped["gt_success_rate"] == 1.0
+    assert held["episodes"] == 2 and held["gt_success_rate"] == 0.0
+
+
+def test_deviations_name_every_lever_that_is_on(smoke_params):
+    assert env_deviations(smoke_params.arm, smoke_params.env) == []
+    notes = env_deviations(smoke_params.arm.model_copy(update={"action_mode": "reach"}),
+                           smoke_params.env.model_copy(update={"reward_temperature": 3.0, "success_bootstrap": True}))
+    assert [note.split(" ")[0] for note in notes] == ["reward", "episodes", "reach"]
+
+
+def test_open_loop_policy_reads_the_step_off_the_padding():
+    policy = OpenLoopPolicy([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0]])
+    history = [0.0] * 14 + [0.01]
+    for step, expected in enumerate([0, 1, 2, 2, 2]):
+        np.testing.assert_array_equal(policy.predict(np.asarray(history, np.float32))[0], policy.commands[expected])
+        history = history[1:] + [0.02 * (step + 1)]
+    with pytest.raises(ValueError, match="at least one command"):
+        OpenLoopPolicy([])
+
+
+def test_wilson_interval_and_summary_have_exact_values():
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.277533), abs=1e-6)
+    assert wilson_interval(5, 10) == pytest.approx((0.236593, 0.763407), abs=1e-6)
+    assert wilson_interval(100, 100) == pytest.approx((0.963006, 1.0), abs=1e-6)
+    with pytest.raises(ValueError, match="successes <= n"):
+        wilson_interval(3, 2)
+    episodes = [Episode(0, rewards=[0.1, 0.6], predicted=[0.01, 0.95], gt=[False, True], ended_on_success=True),
+                Episode(1, rewards=[0.2, 0.2, 0.2], predicted=[0.02, 0.02, 0.92], gt=[False] * 3,
+                        ended_on_success=True),
+                Episode(2, rewards=[0.1], predicted=[0.01], gt=[False], ended_on_success=False)]
+    summary = summarize(episodes)
+    assert summary == {
+        "episodes": 3, "timesteps": 6, "avg_reward": pytest.approx((0.96 + 0.96 + 0.01) / 3, abs=1e-6),
+        "avg_env_reward": pytest.approx((0.7 + 0.6 + 0.1) / 3, abs=1e-6),
+        "avg_task_success_pct": pytest.approx(100 * (0.95 + 0.92 + 0.01) / 3, abs=1e-4),
+        "predicted_success_rate": pytest.approx(2 / 3, abs=1e-6), "gt_success_rate": pytest.approx(1 / 3, abs=1e-6),
+        "gt_success_ci95": [pytest.approx(v, abs=1e-6) for v in wilson_interval(1, 3)],
+        "disagreement_rate": pytest.approx(1 / 3, abs=1e-6), "mean_episode_length": 2.0,
+    }
+
+
+def _cell(setting, algorithm, seed, gt, disagreement=0.0, first=None):
+    return {"setting": setting, "algorithm": algorithm, "seed": seed, "overrides": {}, "deviations": [],
+            "train_seconds": 10.0 * (seed + 1), "first_gt_success_step": first,
+            "train": {"gt_success_rate": gt / 2},
+            "validation": {"episodes": 30, "gt_success_rate": gt, "predicted_success_rate": gt,
+                           "disagreement_rate": disagreement, "avg_reward": 1.0}}
+
+
+def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
+    cells = [_cell("a", "ddpg", 0, 0.2, 0.1, 500), _cell("a", "ddpg", 1, 0.4, 0.1),
+             _cell("b", "ddpg", 0, 0.3, 0.0, 700), _cell("b", "ddpg", 1, 0.3, 0.0, 900)]
+    rows = aggregate(cells, ["a", "b"], ["ddpg"])
+    assert rows["a-ddpg"]["gt_success_rate"] == {"mean": 0.3, "std": 0.1, "best": 0.4}
+    assert rows["a-ddpg"]["first_gt_success_step"] == [500, None]
+    assert rows["b-ddpg"]["train_seconds"] == {"mean": 15.0, "std": 5.0, "best": 20.0}
+    assert winner(rows, ["a", "b"]) == "b"  # same mean GT success, less disagreement
+    with pytest.raises(ValueError, match="no result for setting 'c' x ddpg"):
+        aggregate(cells, ["a", "c"], ["ddpg"])
