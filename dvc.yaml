@@ -95,19 +95,98 @@ stages:
           cache: false
           x: step
 
+  mine_examples:
+    cmd: python stages/mine_examples.py
+    deps:
+      - stages/mine_examples.py
+      - stages/common.py
+      - pepperlift/mining.py
+      - pepperlift/reward.py
+      - pepperlift/artifacts.py
+      - pepperlift/classifier.py
+      - pepperlift/capture.py
+      - pepperlift/demo.py
+      - pepperlift/sheets.py
+      - pepperlift/scene.py
+      - pepperlift/sim.py
+      - pepperlift/meshes.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/io.py
+      - pepperlift/assets
+      - models/classifier
+      - metrics/classifier
+    params:
+      - seed
+      - scene
+      - camera
+      - arm
+      - grasp
+      - classifier
+      - mining.episodes
+      - mining.steps
+      - mining.exploit
+      - mining.sigma
+      - mining.min_probability
+      - mining.workers
+    outs:
+      - data/mined
+    metrics:
+      - metrics/mining.json:
+          cache: false
+
+  retrain_classifier:
+    cmd: python stages/retrain_classifier.py
+    deps:
+      - stages/retrain_classifier.py
+      - stages/common.py
+      - pepperlift/mining.py
+      - pepperlift/reward.py
+      - pepperlift/artifacts.py
+      - pepperlift/classifier.py
+      - pepperlift/capture.py
+      - pepperlift/demo.py
+      - pepperlift/sheets.py
+      - pepperlift/scene.py
+      - pepperlift/sim.py
+      - pepperlift/meshes.py
+      - pepperlift/robot.py
+      - pepperlift/task.py
+      - pepperlift/io.py
+      - pepperlift/assets
+      - data/capture
+      - data/mined
+      - models/classifier
+      - metrics/classifier
+    params:
+      - seed
+      - scene
+      - camera
+      - arm
+      - grasp
+      - classifier
+      - mining
+    outs:
+      - models/classifier_round2
+    metrics:
+      - metrics/classifier_round2.json:
+          cache: false
+
   export_reward:
     cmd: python stages/export_reward.py
     deps:
       - stages/export_reward.py
-      - stages/train_classifier.py
       - pepperlift/timing.py
       - stages/common.py
       - pepperlift/reward.py
+      - pepperlift/artifacts.py
       - pepperlift/classifier.py
+      - pepperlift/capture.py
       - pepperlift/io.py
       - data/capture
-      - models/classifier
+      - models/classifier_round2
       - metrics/classifier
+      - metrics/classifier_round2.json
     params:
       - camera
       - classifier

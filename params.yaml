@@ -71,6 +71,8 @@ classifier:
   batch_sizes: [16, 32, 64]
   learning_rate: 0.001
 reward: {runtime: onnx, threads: 2, latency_repeats: 300, curve_frames_per_phase: 6}
+mining: {episodes: 300, steps: 20, exploit: 0.5, sigma: 0.15, min_probability: 0.1,
+  workers: 2, audit_episodes: 60}
 env:
   max_episode_steps: 50
   success_threshold: 0.9
@@ -115,9 +117,28 @@ ablation:
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
+    reach_t5_boot_noise:
+      arm: {action_mode: reach}
+      env: {reward_temperature: 5.0, success_bootstrap: true}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.3}
+    reach_t5_boot_noise_30k:
+      arm: {action_mode: reach}
+      env: {reward_temperature: 5.0, success_bootstrap: true}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.3}
+        timesteps: {rewards15: 30000}
+    reach_t5_boot:
+      arm: {action_mode: reach}
+      env: {reward_temperature: 5.0, success_bootstrap: true}
+    reach_t10_boot_noise:
+      arm: {action_mode: reach}
+      env: {reward_temperature: 10.0, success_bootstrap: true}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.3}
     delta_t3_boot_noise:
       arm: {action_mode: delta}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
-  run: [sb3_defaults, noise, reach_t3_boot_noise, delta_t3_boot_noise]
+  run: [sb3_defaults, reach_t3_boot_noise, reach_t5_boot_noise]

@@ -67,6 +67,7 @@ stages:
       - pepperlift/io.py
       - pepperlift/config.py
       - metrics/ablation
+      - models/reward
     params:
       - ablation
     outs:

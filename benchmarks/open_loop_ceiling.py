@@ -3,7 +3,8 @@
 The ``rewards15`` state tells a policy nothing about where the jittered cube lies, so the best it
 can do without using the rewards is one fixed command sequence. This plays the demo's grasp as
 such a sequence (``OpenLoopPolicy``) on the test episodes (seeds ``evaluation.seed + k``) in the
-``reach`` and ``delta`` action modes and records the ground-truth success with its Wilson interval.
+``reach`` and ``delta`` action modes and records the ground-truth success with its Wilson interval
+and the predicted success (the sequence ends by showing the held cube to the camera).
 
     python benchmarks/open_loop_ceiling.py [--episodes 100]   # writes metrics/open_loop_ceiling.json
 """
@@ -25,12 +26,22 @@ from pepperlift.io import write_json  # noqa: E402
 from pepperlift.representations import wrap  # noqa: E402
 
 
+#: The lift goes to a pose that turns the held cube into the camera's view (RShoulderPitch, RElbowRoll,
+#: RShoulderRoll): straight up from the grasp the hand hides the cube, and a reward model that sees
+#: no cube cannot pay for it (the capture keeps only success frames where the held cube is visible).
+SHOW_POSE = (0.1, 0.8, -0.3)
+
+
 def sequences(demo) -> dict[str, list[list[float]]]:
-    """Per action mode: the demo's grasp as commands (reach: joint angles; delta: velocities)."""
+    """Per action mode: the demo's grasp, then the show pose, as commands (reach: joint angles; delta:
+    velocities)."""
+    pitch, elbow, roll = SHOW_POSE
     grasp = [[demo.grasp_pitch, demo.elbow_roll, demo.open_hand, demo.shoulder_roll],
              [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, demo.shoulder_roll],
-             [demo.lift_pitch, demo.elbow_roll, demo.closed_hand, demo.shoulder_roll]]
-    return {"reach": grasp, "delta": [[1, 0, 0, 0]] * 2 + [[0, 0, -1, 0]] * 2 + [[-1, 0, 0, 0]] * 4 + [[0, 0, 0, 0]]}
+             [pitch, elbow, demo.closed_hand, roll]]  # lift and show in one reach
+    delta = ([[1, 0, 0, 0]] * 2 + [[0, 0, -1, 0]] * 2 + [[-1, 0, 0, 0]] * 4 + [[0, 1, 0, -1]] * 3
+             + [[0, 1, 0, 0]] * 5 + [[0, 0, 0, 0]])
+    return {"reach": grasp, "delta": delta}
 
 
 def main() -> None:

@@ -231,6 +231,18 @@ class RewardConfig(_Strict):
     curve_frames_per_phase: int = Field(ge=1, le=64, description="frames per scripted phase in the reward curve")
 
 
+class MiningConfig(_Strict):
+    """The second classifier round: hard frames mined with the round-1 reward model (0 episodes = one round)."""
+
+    episodes: int = Field(ge=0, le=100_000, description="search episodes of reach actions (0: no second round)")
+    steps: int = Field(ge=1, le=1_000, description="reach actions per search episode")
+    exploit: float = Field(ge=0.0, le=1.0, description="probability that an action steps from the episode's best command")
+    sigma: float = Field(gt=0.0, le=2.0, description="std of that step, in normalised command units")
+    min_probability: float = Field(gt=0.0, lt=1.0, description="keep frames the round-1 model scores at least this")
+    workers: int = Field(ge=1, le=64, description="processes mining in parallel")
+    audit_episodes: int = Field(ge=0, le=10_000, description="fresh search episodes that measure each round's false positives")
+
+
 class EnvConfig(_Strict):
     """The Gymnasium environment around the scene (episode length, reward camera, termination)."""
 
@@ -399,6 +411,7 @@ class Params(_Strict):
     capture: CaptureConfig
     classifier: ClassifierConfig
     reward: RewardConfig
+    mining: MiningConfig
     env: EnvConfig
     representations: RepresentationsConfig
     policy: PolicyConfig

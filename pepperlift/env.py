@@ -50,9 +50,6 @@ class EnvSettings:
         return cls(params.scene, params.camera, params.arm, params.grasp, params.env, Path(reward_model),
                    params.reward.runtime, reward_threads)
 
-    def deviations(self) -> list[str]:
-        return env_deviations(self.arm, self.env)
-
 
 def env_deviations(arm: ArmConfig, env: EnvConfig) -> list[str]:
     """How the environment differs from the paper's protocol (empty = the paper's)."""
@@ -127,7 +124,8 @@ class PepperGrabLiftEnv(gym.Env):
         frame = self.camera_frame(*self.settings.env.reward_camera)
         logits = self.reward_model.frame_logits(frame[None])
         predicted = float(tempered_probability(logits)[0])
-        reward = float(tempered_probability(logits, self.settings.env.reward_temperature)[0])
+        temperature = self.settings.env.reward_temperature
+        reward = predicted if temperature == 1.0 else float(tempered_probability(logits, temperature)[0])
         info = {"predicted_success": predicted, "reward": reward,
                 "ended_on_success": predicted >= self.settings.env.success_threshold,
                 "is_success": self.scene.is_success()}

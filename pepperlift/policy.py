@@ -26,8 +26,9 @@ import numpy as np
 
 from pepperlift.artifacts import ArtifactError, read_manifest, staged_folder, verified_file, write_manifest
 
-#: Algorithm name -> Stable-Baselines3 class name (resolved lazily; SB3 imports torch).
-ALGORITHMS = {"ddpg": "DDPG", "td3": "TD3"}
+#: Algorithm name -> Stable-Baselines3 class name (resolved lazily; SB3 imports torch). SAC is an extra
+#: row (it explores by its entropy term); the paper's Table 1 has DDPG and TD3.
+ALGORITHMS = {"ddpg": "DDPG", "td3": "TD3", "sac": "SAC"}
 #: The paper trained and tested every policy for 10 000 timesteps.
 PAPER_TIMESTEPS = 10_000
 SB3_DEFAULT_BUFFER = 1_000_000

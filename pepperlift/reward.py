@@ -141,6 +141,19 @@ def export_reward_model(model, out_dir: Path, size: tuple[int, int], chosen: dic
     return Path(out_dir)
 
 
+def classifier_runs(metrics_dir: Path, epochs, batch_sizes) -> dict[str, dict]:
+    """The round-1 grid's metrics (``<metrics_dir>/e<epochs>-b<batch>.json``), in grid order."""
+    names = [f"e{e}-b{b}" for e in epochs for b in batch_sizes]
+    return {name: json.loads((Path(metrics_dir) / f"{name}.json").read_text()) for name in names}
+
+
+def choose_classifier(runs: dict[str, dict]) -> str:
+    """The configuration with the best validation accuracy (ties: lower validation loss, then the
+    order of ``runs``); test scores are never looked at."""
+    names = list(runs)
+    return max(names, key=lambda n: (runs[n]["val"]["accuracy"], -runs[n]["val"]["loss"], -names.index(n)))
+
+
 class RewardModel:
     """Success probability of camera frames, from a verified export."""
 

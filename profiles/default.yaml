@@ -97,6 +97,15 @@ reward:                    # how the exported reward model runs inside the envir
   latency_repeats: 300
   curve_frames_per_phase: 6  # reward_curve: frames per phase of the scripted episode
 
+mining:                    # second classifier round (VICE-style hard examples; stage mine_examples)
+  episodes: 300            # search episodes with the round-1 reward model; 0 = the paper's single round
+  steps: 20                # reach actions per episode (random, or a step from the episode's best command)
+  exploit: 0.5             # probability of stepping from the best-scored command (what a policy's optimiser does)
+  sigma: 0.15              # that step's std, in normalised command units
+  min_probability: 0.1     # frames the round-1 model scores >= this are kept, labelled by ground truth
+  workers: 2
+  audit_episodes: 60       # fresh search episodes against each round, to count what still fools it
+
 env:                       # the Gymnasium env PepperGrabLift-v0
   max_episode_steps: 50    # the paper: no grasp after 50 actions = failure, new episode
   success_threshold: 0.9   # episode terminates when the predicted success reaches this
@@ -158,8 +167,23 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
       arm: {action_mode: reach}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}}
+    reach_t5_boot_noise:     # a softer reward: the approach to the cube pays 0.07, a random pose 0.01
+      arm: {action_mode: reach}
+      env: {reward_temperature: 5.0, success_bootstrap: true}
+      policy: {hyperparameters: {action_noise_sigma: 0.3}}
+    reach_t5_boot_noise_30k: # the training budget lever: 3 x the paper's 10 000 steps
+      arm: {action_mode: reach}
+      env: {reward_temperature: 5.0, success_bootstrap: true}
+      policy: {hyperparameters: {action_noise_sigma: 0.3}, timesteps: {rewards15: 30000}}
+    reach_t5_boot:           # no action noise: for SAC, which explores by its entropy term
+      arm: {action_mode: reach}
+      env: {reward_temperature: 5.0, success_bootstrap: true}
+    reach_t10_boot_noise:    # softer still: a random pose pays 0.1, the approach 0.2, the hidden lift 0.4
+      arm: {action_mode: reach}
+      env: {reward_temperature: 10.0, success_bootstrap: true}
+      policy: {hyperparameters: {action_noise_sigma: 0.3}}
     delta_t3_boot_noise:
       arm: {action_mode: delta}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}}
-  run: [sb3_defaults, noise, reach_t3_boot_noise, delta_t3_boot_noise]
+  run: [sb3_defaults, reach_t3_boot_noise, reach_t5_boot_noise]  # the study `dvc repro ablation/dvc.yaml` runs

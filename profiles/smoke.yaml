@@ -19,6 +19,11 @@ classifier:
 reward:
   latency_repeats: 20
   curve_frames_per_phase: 2
+mining:
+  episodes: 4
+  steps: 4
+  min_probability: 0.001
+  audit_episodes: 2
 env:
   max_episode_steps: 25
 representations:

@@ -1,7 +1,7 @@
 """Stage ablation_cell (ablation/dvc.yaml, a matrix cell): one lever setting x algorithm x seed.
 
-Trains ``ablation.representation`` for ``ablation.timesteps`` with the setting's overrides merged
-over params, then plays ``ablation.validation_episodes`` deterministic validation episodes
+Trains ``ablation.representation`` for ``ablation.timesteps`` (or the setting's own
+``policy.timesteps.<representation>``, the budget lever) with the setting's overrides merged over params, then plays ``ablation.validation_episodes`` deterministic validation episodes
 (seeded ``ablation.validation_seed + k``, never the test seeds). Writes
 models/ablation/<cell>/ (policy + episodes.csv) and metrics/ablation/<cell>.json.
 """
@@ -44,8 +44,11 @@ def main() -> None:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
     exit_cleanly_on_sigterm()
+    # The budget is ablation.timesteps, unless the setting is a budget lever (policy.timesteps.<representation>).
+    timesteps = cfg.settings[args.setting].get("policy", {}).get("timesteps", {}).get(cfg.representation,
+                                                                                       cfg.timesteps)
     spec = dataclasses.replace(TrainSpec.from_params(params, args.algo, cfg.representation, args.seed),
-                               timesteps=cfg.timesteps)
+                               timesteps=timesteps)
     cell = f"{args.setting}-{spec.name}"
     settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
     resource = ROOT / "models" / "representations" / cfg.representation

@@ -20,10 +20,13 @@ def main() -> None:
         raise SystemExit(2) from None
     rows = aggregate(cells, list(cfg.run), list(cfg.algorithms))
     chosen = winner(rows, list(cfg.run))
+    reward_model = json.loads((ROOT / "models" / "reward" / "manifest.json").read_text())["chosen"]
     write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
                                                    "validation_seed": cfg.validation_seed, "chosen": chosen,
-                                                   "rows": rows})
+                                                   "reward_model": reward_model, "rows": rows})
     text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed)
+    text += (f"Reward model of every cell: {reward_model['config']}, round {reward_model.get('round', 1)} "
+             f"({reward_model.get('mined_frames', 0)} mined hard frames).\n")
     atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())
     print(text)
 

@@ -1,6 +1,7 @@
-"""Stage export_reward: pick the best classifier on validation accuracy, export and benchmark it.
+"""Stage export_reward: export and benchmark the reward model (the second-round classifier).
 
-Selection never looks at test accuracy. Writes models/reward/ (reward.keras, reward.onnx,
+The configuration was chosen on validation accuracy (never test) by retrain_classifier, which
+also trained it with the mined frames when ``mining.episodes`` > 0. Writes models/reward/ (reward.keras, reward.onnx,
 manifest.json with sha256), metrics/reward_model.json, and reports/reward/*.csv for dvc plots.
 """
 
@@ -14,9 +15,8 @@ import numpy as np
 from common import ROOT, exit_cleanly_on_sigterm, load_params
 from pepperlift.classifier import DatasetError, load_split, predict_logits, success_probability
 from pepperlift.io import atomic_write_bytes, write_json
-from pepperlift.reward import RewardModel, export_reward_model, load_keras
+from pepperlift.reward import RewardModel, classifier_runs, export_reward_model, load_keras
 from pepperlift.timing import timed_ms
-from train_classifier import config_name
 
 TARGET_TEST_ACCURACY = 0.98
 TARGET_P50_MS = 1.0
@@ -27,10 +27,11 @@ def main() -> None:
     params = load_params()
     exit_cleanly_on_sigterm()
     cfg = params.classifier
-    names = [config_name(e, b) for e in cfg.epochs for b in cfg.batch_sizes]
-    runs = {name: json.loads((ROOT / "metrics" / "classifier" / f"{name}.json").read_text()) for name in names}
-    best = max(names, key=lambda n: (runs[n]["val"]["accuracy"], -runs[n]["val"]["loss"], -names.index(n)))
-    model = load_keras(ROOT / "models" / "classifier" / best / "model.keras")
+    runs = classifier_runs(ROOT / "metrics" / "classifier", cfg.epochs, cfg.batch_sizes)
+    names = list(runs)
+    round2 = json.loads((ROOT / "metrics" / "classifier_round2.json").read_text())
+    best, mined = round2["config"]["name"], round2["mined_frames"]
+    model = load_keras(ROOT / "models" / "classifier_round2" / "model.keras")
     size = (cfg.width, cfg.height)
     try:
         test = load_split(ROOT / "data" / "capture", cfg.test_sessions, (params.camera.width, params.camera.height),
@@ -38,7 +39,8 @@ def main() -> None:
     except DatasetError as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
-    out = export_reward_model(model, ROOT / "models" / "reward", size, {"config": best, **runs[best]["config"]})
+    chosen = {"config": best, **runs[best]["config"], "round": 2 if mined else 1, "mined_frames": mined}
+    out = export_reward_model(model, ROOT / "models" / "reward", size, chosen)
 
     keras_p = success_probability(predict_logits(model, test.images))
     onnx_model = RewardModel(out, "onnx", params.reward.threads)
@@ -61,11 +63,17 @@ def main() -> None:
         "onnx_fp32_1_thread": timed_ms(lambda: single_thread.logits(one), repeats),
     }
     runtime_key = f"onnx_fp32_{params.reward.threads}_threads"
-    test_scores = runs[best]["test"]
+    test_scores = round2["round2"]["test"]
     write_json(ROOT / "metrics" / "reward_model.json", {
         "chosen": best,
         "selected_on": "validation accuracy (ties: lower validation loss, then grid order)",
-        "val_accuracy": runs[best]["val"]["accuracy"],
+        "round": 2 if mined else 1,
+        "mined_frames": mined,
+        "round1_test_accuracy": round2["round1"]["test"]["accuracy"],
+        "round1_test_confusion": round2["round1"]["test"]["confusion"],
+        "search_false_positives": {name: (round2[name]["audit"] or {}).get("false_positive_rate")
+                                   for name in ("round1", "round2")},
+        "val_accuracy": round2["round2"]["val"]["accuracy"],
         "test_accuracy": test_scores["accuracy"],
         "test_precision": test_scores["precision"],
         "test_recall": test_scores["recall"],
@@ -84,7 +92,7 @@ def main() -> None:
     rows = ["config,val_accuracy,test_accuracy"] + [
         f"{n},{runs[n]['val']['accuracy']},{runs[n]['test']['accuracy']}" for n in names]
     atomic_write_bytes(reports / "configs.csv", ("\n".join(rows) + "\n").encode())
-    print(f"chose {best}: val {runs[best]['val']['accuracy']:.4f}, test {test_scores['accuracy']:.4f}; "
+    print(f"chose {best} (round {chosen['round']}): val {round2['round2']['val']['accuracy']:.4f}, test {test_scores['accuracy']:.4f}; "
           f"ONNX p50 {latency[runtime_key]['p50_ms']:.2f} ms; max |ONNX - Keras| = {max_diff:.1e}")
 
 

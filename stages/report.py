@@ -88,8 +88,11 @@ def main() -> None:
             env.close()
 
     reduced = [c for c in cells.values() if not c["paper_protocol"]]
+    chosen = json.loads((ROOT / "models" / "reward" / "manifest.json").read_text())["chosen"]
+    reward_model = {"config": chosen["config"], "round": chosen.get("round", 1),
+                    "mined_frames": chosen.get("mined_frames", 0)}
     write_json(ROOT / "metrics" / "results.json", {
-        "profile": params.profile, "cells": cells, "filmstrips": filmed,
+        "profile": params.profile, "cells": cells, "filmstrips": filmed, "reward_model": reward_model,
         "evaluation_timesteps": params.evaluation.timesteps, "paper_timesteps": PAPER_TIMESTEPS,
         "cells_off_paper_protocol": len(reduced),
     })
@@ -109,6 +112,10 @@ def main() -> None:
         "",
         table_markdown(cells, cfg.algorithms, cfg.representations),
     ]
+    if reward_model["round"] > 1:
+        lines += [f"Reward model: {reward_model['config']}, second round with {reward_model['mined_frames']} mined "
+                  "hard frames (stage `mine_examples`; a deviation from the paper, which trains its classifier "
+                  "once).", ""]
     if reduced:
         lines += ["† Not the paper's protocol:", ""]
         lines += [f"- {c['algorithm']} x {c['representation']}: {'; '.join(c['deviations'])}" for c in reduced]

@@ -79,6 +79,9 @@ def test_committed_params_yaml_is_a_generated_profile():
     ("ablation.run", ["sb3_defaults", "missing"], "ablation.run"),       # names no setting
     ("ablation.settings.noise", {"capture": {"sessions": 2}}, "ablation.settings"),  # not a lever section
     ("ablation.validation_seed", 100000, "ablation.validation_seed"),    # the test seeds
+    ("mining.episodes", -1, "mining.episodes"),                          # negative count
+    ("mining.min_probability", 1.0, "mining.min_probability"),           # keeps nothing
+    ("mining", KeyError, "mining"),                                       # missing section
 ])
 def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
     with pytest.raises(ConfigError) as error:

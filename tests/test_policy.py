@@ -56,6 +56,17 @@ def test_same_seed_trains_the_same_policy(policy_run, env_settings, resources):
         np.testing.assert_array_equal(a.numpy(), b.numpy())
 
 
+def test_sac_is_an_extra_algorithm_that_trains_saves_and_loads(env_settings, resources, tmp_path):
+    spec = TrainSpec("sac", "rewards15", 5, 60, QUICK, n_envs=1)
+    model, log, summary = train_policy(spec, env_settings, resources / "rewards15")
+    assert type(model).__name__ == "SAC" and summary["timesteps"] == 60
+    loaded, manifest = load_policy(save_policy(model, tmp_path / spec.name, spec))
+    assert manifest["algorithm"] == "sac"
+    observation = np.linspace(0.0, 0.5, 15, dtype=np.float32)
+    np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0],
+                                  model.predict(observation, deterministic=True)[0])
+
+
 @pytest.mark.parametrize("damage", ["truncate", "random"])
 def test_damaged_policy_zip_is_refused_before_unpickling(policy_run, tmp_path, damage):
     copy = shutil.copytree(policy_run[4], tmp_path / "policy")
