@@ -278,6 +278,7 @@ stages:
       - stages/train_policy.py
       - stages/common.py
       - pepperlift/policy.py
+      - pepperlift/demonstrations.py
       - pepperlift/env.py
       - pepperlift/representations.py
       - pepperlift/pca.py
@@ -303,6 +304,7 @@ stages:
       - reward.runtime
       - policy.timesteps.${item.representation}
       - policy.hyperparameters
+      - policy.demonstrations
       - policy.n_envs
       - policy.replay_buffer_gb
       - policy.torch_threads
@@ -328,6 +330,7 @@ stages:
       - stages/common.py
       - pepperlift/evaluation.py
       - pepperlift/policy.py
+      - pepperlift/demonstrations.py
       - pepperlift/env.py
       - pepperlift/representations.py
       - pepperlift/pca.py
@@ -375,6 +378,7 @@ stages:
       - pepperlift/report.py
       - pepperlift/evaluation.py
       - pepperlift/policy.py
+      - pepperlift/demonstrations.py
       - pepperlift/sheets.py
       - pepperlift/env.py
       - pepperlift/representations.py

@@ -79,6 +79,7 @@ env:
   reward_camera: [160, 120]
   reward_temperature: 1.0
   success_bootstrap: false
+  reward_history_pad: 0.0
 representations:
   pca: {width: 160, height: 120, max_images: 6000}
   embedding: {backbone: efficientnet_lite0, resnet50_weights: null, width: 160, height: 120}
@@ -93,6 +94,7 @@ policy:
   n_envs: 2
   replay_buffer_gb: 4
   torch_threads: 2
+  demonstrations: {episodes: 0, sigma: 0.1, bc_steps: 2000, critic_steps: 2000, bc_weight: 1.0}
 evaluation:
   timesteps: 500
   min_episodes: {pixels_320x240: 20, pixels_160x120: 20, pixels_80x60: 20, embeddings: 20,
@@ -141,4 +143,16 @@ ablation:
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
-  run: [sb3_defaults, reach_t3_boot_noise, reach_t5_boot_noise]
+    reach_pad_demos:
+      arm: {action_mode: reach}
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {episodes: 40}
+    reach_pad_demos_nobc:
+      arm: {action_mode: reach}
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {episodes: 40, bc_weight: 0.0}
+  run: [sb3_defaults, reach_pad_demos]

@@ -18,6 +18,7 @@ stages:
       - pepperlift/config.py
       - pepperlift/evaluation.py
       - pepperlift/policy.py
+      - pepperlift/demonstrations.py
       - pepperlift/env.py
       - pepperlift/representations.py
       - pepperlift/artifacts.py
@@ -40,6 +41,7 @@ stages:
       - env
       - reward.runtime
       - policy.hyperparameters
+      - policy.demonstrations
       - policy.n_envs
       - policy.replay_buffer_gb
       - policy.torch_threads

@@ -20,10 +20,13 @@ def _stats(values: list[float]) -> dict:
 
 
 def aggregate(cells: list[dict], settings: list[str], algorithms: list[str]) -> dict:
-    """Rows (setting, algorithm) in ``settings`` order: validation figures over seeds, speed, first GT success."""
+    """Rows (setting, algorithm) in ``settings`` order: validation figures over seeds, speed, first GT success.
+    A (setting, algorithm) with no cell yet has no row."""
     rows = {}
     for setting in settings:
         for algorithm in algorithms:
+            if not any(c["setting"] == setting and c["algorithm"] == algorithm for c in cells):
+                continue
             runs = seed_runs(cells, "setting", setting, algorithm)
             firsts = [c["first_gt_success_step"] for c in runs]
             rows[f"{setting}-{algorithm}"] = {
@@ -40,7 +43,10 @@ def aggregate(cells: list[dict], settings: list[str], algorithms: list[str]) -> 
 
 def winner(rows: dict, settings: list[str]) -> str:
     """The setting with the highest mean validation GT success over its algorithms
-    (ties: lower mean disagreement, then the earlier setting in ``settings``)."""
+    (ties: lower mean disagreement, then the earlier setting in ``settings``); settings without rows are skipped."""
+    settings = [s for s in settings if any(row["setting"] == s for row in rows.values())]
+    if not settings:
+        raise ValueError("no ablation row to choose from")
     def score(setting: str) -> tuple:
         mine = [row for row in rows.values() if row["setting"] == setting]
         return (float(np.mean([r["gt_success_rate"]["mean"] for r in mine])),
@@ -53,7 +59,8 @@ def _pct(stats: dict) -> str:
     return f"{100 * stats['mean']:.1f} ± {100 * stats['std']:.1f} (best {100 * stats['best']:.1f})"
 
 
-def markdown(rows: dict, chosen: str, representation: str, timesteps: int, validation_seed: int) -> str:
+def markdown(rows: dict, chosen: str, representation: str, timesteps: int, validation_seed: int,
+             missing: list[str] = ()) -> str:
     lines = [
         "# Ablation: what makes the reward-state policy lift the cube",
         "",
@@ -73,4 +80,6 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
                      f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | {firsts} | "
                      f"{row['train_seconds']['mean']:.0f} | `{row['overrides'] or 'SB3 defaults, paper protocol'}` |")
     lines += ["", f"Chosen on validation GT success (mean over algorithms and seeds): **{chosen}**.", ""]
+    if missing:
+        lines += [f"Not run yet ({len(missing)} cells, left out of the rows above): " + ", ".join(missing) + ".", ""]
     return "\n".join(lines)

@@ -255,6 +255,10 @@ class EnvConfig(_Strict):
     success_bootstrap: bool = Field(
         description="report an episode ended by predicted success to the learner as truncated, not terminal, "
                     "so the value of the success state is bootstrapped (false = the paper: terminal)")
+    reward_history_pad: float = Field(
+        ge=0.0, le=1.0, description="rewards15: the value the history starts filled with (the paper does not say; "
+                                    "0 = ours so far). 0.5 lets a policy count its first 14 steps at temperature 1, "
+                                    "where the rewards before a lift are ~1e-5, as indistinguishable from 0")
 
     @model_validator(mode="after")
     def _camera(self) -> EnvConfig:
@@ -303,6 +307,18 @@ HYPERPARAMETERS = ("learning_rate", "buffer_size", "learning_starts", "batch_siz
 INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps")
 
 
+class DemonstrationsConfig(_Strict):
+    """Learning from scripted demonstrations (:mod:`pepperlift.demonstrations`); ``episodes: 0`` = off (the paper)."""
+
+    episodes: int = Field(ge=0, le=10_000, description="noisy grasp demonstrations played into the replay buffer "
+                                                        "(their steps count against the training budget)")
+    sigma: float = Field(ge=0.0, le=2.0, description="Gaussian noise on each demonstrated command")
+    bc_steps: int = Field(ge=0, le=1_000_000, description="behaviour-cloning steps of the actor before training")
+    critic_steps: int = Field(ge=0, le=1_000_000, description="critic updates (actor frozen) before training")
+    bc_weight: float = Field(ge=0.0, le=1000.0, description="weight of the cloning loss added after every "
+                                                            "actor update during training (0 = none)")
+
+
 class PolicyConfig(_Strict):
     """Policy training: the algorithm x representation x seed grid and its budgets."""
 
@@ -314,6 +330,7 @@ class PolicyConfig(_Strict):
     n_envs: int = Field(ge=1, le=16, description="environments stepped in parallel processes")
     replay_buffer_gb: float = Field(gt=0.0, le=512.0, description="replay buffers are capped to this size")
     torch_threads: int = Field(ge=1, le=64)
+    demonstrations: DemonstrationsConfig
 
     @model_validator(mode="after")
     def _names(self) -> PolicyConfig:
@@ -434,6 +451,9 @@ class Params(_Strict):
         if any(not 1 <= n <= 100_000 for n in self.evaluation.min_episodes.values()):
             raise ValueError(f"evaluation.min_episodes: counts must lie in [1, 100000], "
                              f"got {dict(self.evaluation.min_episodes)}")
+        if self.policy.demonstrations.episodes > 0 and self.arm.action_mode not in ("reach", "delta"):
+            raise ValueError("policy.demonstrations: the scripted grasp is written for arm.action_mode reach or "
+                             f"delta, got {self.arm.action_mode!r}; set demonstrations.episodes to 0 or change the mode")
         if self.ablation.validation_seed == self.evaluation.seed:
             raise ValueError("ablation.validation_seed: must differ from evaluation.seed (test seeds stay unseen)")
         for name in self.evaluation.filmstrip_representations:

@@ -58,6 +58,9 @@ def env_deviations(arm: ArmConfig, env: EnvConfig) -> list[str]:
         notes.append(f"reward temperature {env.reward_temperature:g} (paper: the classifier's probability)")
     if env.success_bootstrap:
         notes.append("episodes ended by predicted success are bootstrapped (truncated), not terminal")
+    if env.reward_history_pad != 0.0:
+        notes.append(f"rewards15 history starts filled with {env.reward_history_pad:g} (the paper does not say; "
+                     "ours was 0)")
     if arm.action_mode == "reach":
         notes.append(f"reach actions (joints reach the commanded pose, at most {arm.max_action_duration:g} s; "
                      f"a reading of the paper's constant-speed actions)")

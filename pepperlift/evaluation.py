@@ -46,18 +46,19 @@ class Episode:
 
 class OpenLoopPolicy:
     """A fixed command sequence for the ``rewards15`` state, in SB3's ``predict`` shape: the step
-    index is read off the history's zero padding (at step t < 15 the first 14 - t entries are 0),
-    and the last command repeats. The best a state without the cube's position can do is such a
+    index is read off the history's padding (at step t < 15 the first 14 - t entries equal ``pad``,
+    ``env.reward_history_pad``), and the last command repeats. The best a state without the cube's position can do is such a
     sequence; evaluating one measures that ceiling (and a scripted grasp checks the evaluation)."""
 
-    def __init__(self, commands) -> None:
+    def __init__(self, commands, pad: float = 0.0) -> None:
         self.commands = [np.asarray(c, dtype=np.float32) for c in commands]
+        self.pad = np.float32(pad)
         if not self.commands:
             raise ValueError("OpenLoopPolicy needs at least one command")
 
     def predict(self, observation, deterministic: bool = True):
         observation = np.asarray(observation)
-        step = observation.size - 1 - int(np.argmax(observation != 0.0))
+        step = observation.size - 1 - int(np.argmax(observation != self.pad))
         return self.commands[min(step, len(self.commands) - 1)], None
 
 

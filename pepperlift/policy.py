@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pepperlift.artifacts import ArtifactError, read_manifest, staged_folder, verified_file, write_manifest
+from pepperlift.demonstrations import with_behaviour_cloning
 
 #: Algorithm name -> Stable-Baselines3 class name (resolved lazily; SB3 imports torch). SAC is an extra
 #: row (it explores by its entropy term); the paper's Table 1 has DDPG and TD3.
@@ -60,16 +61,33 @@ class TrainSpec:
     replay_buffer_gb: float = 4.0
     torch_threads: int = 2
     env_deviations: tuple[str, ...] = ()
+    #: ``policy.demonstrations`` as a dict (``{}`` or ``episodes: 0`` = off) and the grasp it plays.
+    demonstrations: dict = field(default_factory=dict)
+    demo_cycle: tuple[tuple[float, ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.uses_demonstrations and self.algorithm not in ("ddpg", "td3"):
+            raise ValueError(f"policy.demonstrations: behaviour cloning is built for ddpg and td3, not "
+                             f"{self.algorithm!r}; set policy.demonstrations.episodes to 0 for it")
+        if self.uses_demonstrations and not self.demo_cycle:
+            raise ValueError("policy.demonstrations: no grasp commands to demonstrate (demo_cycle is empty)")
+
+    @property
+    def uses_demonstrations(self) -> bool:
+        return self.demonstrations.get("episodes", 0) > 0
 
     @classmethod
     def from_params(cls, params, algorithm: str, representation: str, seed: int) -> TrainSpec:
         """The cell (algorithm, representation, seed) of the grid that ``params`` (a ``Params``) configures."""
+        from pepperlift.demonstrations import grasp_cycle
         from pepperlift.env import env_deviations
 
         cfg = params.policy
+        demonstrations = cfg.demonstrations.model_dump() if cfg.demonstrations.episodes > 0 else {}
+        cycle = tuple(map(tuple, grasp_cycle(params.demo, params.arm))) if demonstrations else ()
         return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
                    cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads,
-                   tuple(env_deviations(params.arm, params.env)))
+                   tuple(env_deviations(params.arm, params.env)), demonstrations, cycle)
 
     @property
     def name(self) -> str:
@@ -83,6 +101,12 @@ class TrainSpec:
         if self.hyperparameters:
             notes.append("SB3 hyperparameters overridden: " + ", ".join(
                 f"{k}={v}" for k, v in sorted(self.hyperparameters.items())))
+        if self.uses_demonstrations:
+            d = self.demonstrations
+            notes.append(f"learns from {d['episodes']} scripted grasp demonstrations (noise sigma {d['sigma']:g}, "
+                         f"their steps counted in the budget): the actor cloned from those the reward model ended "
+                         f"({d['bc_steps']} steps), the critic pre-fitted ({d['critic_steps']} updates), cloning "
+                         f"loss weight {d['bc_weight']:g} during training")
         return notes
 
 
@@ -156,13 +180,14 @@ class EpisodeLog:
         return ("\n".join(rows) + "\n").encode()
 
 
-def _callback(log: EpisodeLog, live, progress: Callable[[int, int], None] | None):
+def _callback(log: EpisodeLog, live, progress: Callable[[int, int], None] | None, offset: int = 0):
+    """SB3 callback feeding ``log``; ``offset`` = environment steps taken before ``learn`` (demonstrations)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class _Log(BaseCallback):
         def _on_step(self) -> bool:
             for episode in log.update(self.locals["rewards"], self.locals["dones"], self.locals["infos"],
-                                      self.num_timesteps):
+                                      offset + self.num_timesteps):
                 if live is not None:
                     live.log_metric("timesteps", episode["timesteps"])
                     live.log_metric("train/episode_reward", round(episode["reward"], 6))
@@ -171,7 +196,7 @@ def _callback(log: EpisodeLog, live, progress: Callable[[int, int], None] | None
                     live.log_metric("train/gt_success", int(episode["gt_success"]))
                     live.next_step()
                 if progress is not None and len(log.episodes) % 20 == 0:
-                    progress(self.num_timesteps, len(log.episodes))
+                    progress(offset + self.num_timesteps, len(log.episodes))
             return True
 
     return _Log()
@@ -197,19 +222,27 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
                                             int(kwargs.get("buffer_size", SB3_DEFAULT_BUFFER)))
         if spec.n_envs > 1 and "gradient_steps" not in kwargs:
             kwargs["gradient_steps"] = -1  # one update per collected transition, as SB3's 1-env default
-        model = algorithm_class(spec.algorithm)(representation.policy, env, seed=spec.seed, verbose=0,
-                                                device="cpu", **_sb3_arguments(kwargs, env.action_space))
+        algorithm = algorithm_class(spec.algorithm)
+        if spec.uses_demonstrations:
+            algorithm = with_behaviour_cloning(algorithm)
+        model = algorithm(representation.policy, env, seed=spec.seed, verbose=0, device="cpu",
+                          **_sb3_arguments(kwargs, env.action_space))
         log = EpisodeLog(spec.n_envs, settings.env.success_threshold)
         start = time.perf_counter()
-        model.learn(total_timesteps=spec.timesteps, callback=_callback(log, live, progress))
+        demonstrated = _learn_from_demonstrations(model, env, spec) if spec.uses_demonstrations else None
+        offset = demonstrated["steps"] if demonstrated else 0
+        if spec.timesteps - offset < 1:
+            raise ValueError(f"{spec.name}: the demonstrations took {offset} of the {spec.timesteps} training "
+                             "steps; lower policy.demonstrations.episodes or raise the budget")
+        model.learn(total_timesteps=spec.timesteps - offset, callback=_callback(log, live, progress, offset))
         seconds = time.perf_counter() - start
     finally:
         env.close()
     episodes = log.episodes
     summary = {
         "cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation, "seed": spec.seed,
-        "timesteps": int(model.num_timesteps), "train_seconds": round(seconds, 1),
-        "seconds_per_step": round(seconds / max(1, model.num_timesteps), 4),
+        "timesteps": int(model.num_timesteps) + offset, "train_seconds": round(seconds, 1),
+        "seconds_per_step": round(seconds / max(1, model.num_timesteps + offset), 4),
         "episodes": len(episodes), "buffer_size": kwargs["buffer_size"],
         "hyperparameters": {k: v for k, v in kwargs.items()},
         "paper_protocol": not spec.deviations(), "deviations": spec.deviations(),
@@ -218,8 +251,25 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "gt_success_rate": _mean([float(e["gt_success"]) for e in episodes]),
         "mean_episode_length": _mean([e["length"] for e in episodes]),
         "first_gt_success_step": first_gt_success(episodes),
+        "demonstrations": demonstrated,
     }
     return model, log, summary
+
+
+def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
+    """Play the demonstrations into the replay buffer, pretrain, and arm the cloning loss (see
+    :mod:`pepperlift.demonstrations`); return what was played and fitted."""
+    import torch
+
+    from pepperlift.demonstrations import collect, pretrain
+
+    d = spec.demonstrations
+    demos = collect(model, env, [list(c) for c in spec.demo_cycle], d["episodes"], d["sigma"],
+                    np.random.default_rng([spec.seed, 8_000_001]))
+    fitted = pretrain(model, demos, d["bc_steps"], d["critic_steps"], spec.seed)
+    model.demonstration_pairs = (torch.as_tensor(demos.observations), torch.as_tensor(demos.actions))
+    model.bc_weight = float(d["bc_weight"])
+    return {**demos.summary(), **fitted}
 
 
 def first_gt_success(episodes: list[dict]) -> int | None:

@@ -106,7 +106,7 @@ def _wrap_pixels(env: gym.Env, resource: Path, width: int, height: int) -> gym.E
 
 
 def _wrap_rewards(env: gym.Env, resource: Path, length: int) -> gym.Env:
-    return RewardHistory(env, length)
+    return RewardHistory(env, length, pad=env.unwrapped.settings.env.reward_history_pad)
 
 
 def _wrap_pca(env: gym.Env, resource: Path) -> gym.Env:

@@ -112,6 +112,7 @@ env:                       # the Gymnasium env PepperGrabLift-v0
   reward_camera: [160, 120] # the mouth camera renders the reward frame at the classifier's input size
   reward_temperature: 1.0  # reward = softmax(logits / T)[success]; 1 = the classifier's probability (paper)
   success_bootstrap: false # true: a predicted success ends the episode as truncated (value bootstrapped)
+  reward_history_pad: 0.0  # rewards15 starts filled with this (paper: unsaid); 0.5 shows the step count at T 1
 
 representations:           # resources of the state representations (stage prepare_representation)
   pca:                     # pca50: fitted on classifier.train_sessions only
@@ -139,6 +140,12 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   n_envs: 2                # environments in parallel processes (gradient_steps=-1 keeps 1 update/transition)
   replay_buffer_gb: 4      # cap of each replay buffer (the one allowed deviation, for image observations)
   torch_threads: 2
+  demonstrations:          # learning from scripted grasp demonstrations (pepperlift/demonstrations.py)
+    episodes: 0            # noisy demonstrations into the replay buffer (in the budget); 0 = off (paper)
+    sigma: 0.1             # noise on each demonstrated command (normalised units)
+    bc_steps: 2000         # behaviour cloning of the reward-model-successful demonstrations, before training
+    critic_steps: 2000     # critic fitted to the buffer with the actor frozen, before training
+    bc_weight: 1.0         # cloning loss added after every actor update during training
 
 evaluation:                # deterministic actions in fresh episodes seeded evaluation.seed + k
   timesteps: 500           # the paper: 10000
@@ -186,4 +193,12 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
       arm: {action_mode: delta}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}}
-  run: [sb3_defaults, reach_t3_boot_noise, reach_t5_boot_noise]  # the study `dvc repro ablation/dvc.yaml` runs
+    reach_pad_demos:         # learning from 40 scripted grasp demonstrations (the lever that lifts)
+      arm: {action_mode: reach}
+      env: {reward_history_pad: 0.5}   # at temperature 1 the policy must see which step it is at
+      policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40}}
+    reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
+      arm: {action_mode: reach}
+      env: {reward_history_pad: 0.5}
+      policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40, bc_weight: 0.0}}
+  run: [sb3_defaults, reach_pad_demos]  # the study `dvc repro ablation/dvc.yaml` runs

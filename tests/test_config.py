@@ -82,11 +82,22 @@ def test_committed_params_yaml_is_a_generated_profile():
     ("mining.episodes", -1, "mining.episodes"),                          # negative count
     ("mining.min_probability", 1.0, "mining.min_probability"),           # keeps nothing
     ("mining", KeyError, "mining"),                                       # missing section
+    ("env.reward_history_pad", 1.5, "env.reward_history_pad"),           # not a probability
+    ("policy.demonstrations.sigma", -0.1, "policy.demonstrations.sigma"),  # negative noise
+    ("policy.demonstrations.episodes", 2.5, "policy.demonstrations.episodes"),  # float for int
+    ("policy.demonstrations", KeyError, "policy.demonstrations"),        # missing section
 ])
 def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
     with pytest.raises(ConfigError) as error:
         parse_params(broken(default_raw, path, value))
     assert f"params.yaml: {key}" in str(error.value)
+
+
+def test_demonstrations_need_an_action_mode_the_grasp_is_written_for(default_raw):
+    raw = broken(default_raw, "policy.demonstrations.episodes", 5)
+    with pytest.raises(ConfigError, match="params.yaml: policy.demonstrations: the scripted grasp is written for"):
+        parse_params(broken(raw, "arm.action_mode", "incremental"))
+    assert parse_params(broken(raw, "arm.action_mode", "reach")).policy.demonstrations.episodes == 5
 
 
 def test_deep_merge_overrides_leaves_and_keeps_siblings():

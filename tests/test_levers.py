@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pepperlift.ablation import aggregate, winner
+from pepperlift.ablation import aggregate, markdown, winner
 from pepperlift.env import EnvSettings, env_deviations, make
 from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, summarize, wilson_interval
 from pepperlift.representations import wrap
@@ -164,5 +164,10 @@ def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
     assert rows["a-ddpg"]["first_gt_success_step"] == [500, None]
     assert rows["b-ddpg"]["train_seconds"] == {"mean": 15.0, "std": 5.0, "best": 20.0}
     assert winner(rows, ["a", "b"]) == "b"  # same mean GT success, less disagreement
-    with pytest.raises(ValueError, match="no result for setting 'c' x ddpg"):
-        aggregate(cells, ["a", "c"], ["ddpg"])
+    # A setting that has not run yet has no row, cannot win, and is named by the report.
+    partial = aggregate(cells, ["a", "c"], ["ddpg", "td3"])
+    assert list(partial) == ["a-ddpg"] and winner(partial, ["c", "a"]) == "a"
+    with pytest.raises(ValueError, match="no ablation row to choose from"):
+        winner({}, ["a"])
+    text = markdown(partial, "a", "rewards15", 10000, 200000, missing=["c-ddpg-rewards15-s0"])
+    assert "Not run yet (1 cells, left out of the rows above): c-ddpg-rewards15-s0." in text

@@ -1,0 +1,132 @@
+"""Learning from scripted demonstrations: the grasp commands, the replay buffer they fill, the
+cloning of the actor, the cloning loss in training, and saving such a policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pepperlift.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, pretrain
+from pepperlift.env import EnvSettings, make
+from pepperlift.evaluation import OpenLoopPolicy
+from pepperlift.policy import TrainSpec, load_policy, make_vec_env, save_policy, train_policy
+from pepperlift.representations import wrap
+
+DEMOS = {"episodes": 2, "sigma": 0.0, "bc_steps": 50, "critic_steps": 5, "bc_weight": 1.0}
+
+
+def _settings(base: EnvSettings, arm: dict | None = None, env: dict | None = None) -> EnvSettings:
+    return EnvSettings(base.scene, base.camera, base.arm.model_copy(update=arm or {}), base.grasp,
+                       base.env.model_copy(update=env or {}), base.reward_model, base.reward_runtime)
+
+
+def _ddpg(vec_env):
+    from stable_baselines3 import DDPG
+
+    return DDPG("MlpPolicy", vec_env, seed=1, device="cpu", buffer_size=500, batch_size=8, learning_starts=1)
+
+
+def test_grasp_cycle_is_the_demo_grasp_as_normalised_reach_commands(smoke_params):
+    arm = smoke_params.arm.model_copy(update={"action_mode": "reach"})
+    cycle = np.array(grasp_cycle(smoke_params.demo, arm))
+    low = np.array([arm.ranges[j][0] for j in ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])
+    high = np.array([arm.ranges[j][1] for j in ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])
+    np.testing.assert_allclose(low + (cycle + 1.0) / 2.0 * (high - low), grasp_angles(smoke_params.demo), atol=1e-5)
+    assert cycle.shape == (3, 4) and np.all(np.abs(cycle) <= 1.0)
+    assert cycle[0, 2] > cycle[1, 2]  # open, then closed
+    delta = smoke_params.arm.model_copy(update={"action_mode": "delta"})
+    assert grasp_cycle(smoke_params.demo, delta) == [list(map(float, c)) for c in DELTA_GRASP]
+    with pytest.raises(ValueError, match="action_mode reach or delta, got 'incremental'"):
+        grasp_cycle(smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "incremental"}))
+
+
+def test_collect_fills_the_buffer_and_keeps_only_what_the_reward_model_ended(env_settings, resources):
+    settings = _settings(env_settings, env={"success_threshold": 1e-12})  # every step is a predicted success
+    vec = make_vec_env(settings, "rewards15", resources / "rewards15", 1, 0)
+    try:
+        model = _ddpg(vec)
+        cycle = [[0.1, 0.2, 0.3, 0.4], [-0.1, -0.2, -0.3, -0.4]]
+        demos = collect(model, vec, cycle, 3, 0.0, np.random.default_rng(0))
+    finally:
+        vec.close()
+    assert demos.summary() == {"episodes": 3, "steps": 3, "predicted_successes": 3, "cloned_pairs": 3}
+    buffer = model.replay_buffer
+    assert buffer.pos == 3
+    # Each one-step episode plays the cycle's first command; the buffer holds what collect returns.
+    np.testing.assert_array_equal(buffer.actions[:3, 0], np.tile(np.float32(cycle[0]), (3, 1)))
+    np.testing.assert_array_equal(buffer.actions[:3, 0], demos.actions)
+    np.testing.assert_array_equal(buffer.observations[:3, 0], demos.observations)
+    assert buffer.dones[:3, 0].tolist() == [1.0, 1.0, 1.0]
+    assert np.all(buffer.next_observations[:3, 0, -1] >= 1e-12)  # the terminal observation, not the next reset
+
+
+def test_collect_refuses_demonstrations_that_never_succeed(env_settings, resources):
+    settings = _settings(env_settings, env={"success_threshold": 1.0, "max_episode_steps": 2})
+    vec = make_vec_env(settings, "rewards15", resources / "rewards15", 1, 0)
+    try:
+        with pytest.raises(RuntimeError, match="no demonstration of 2 ended on predicted success"):
+            collect(_ddpg(vec), vec, [[0.0, 0.0, 0.0, 0.0]], 2, 0.0, np.random.default_rng(0))
+    finally:
+        vec.close()
+
+
+def test_pretrain_clones_the_actor_then_fits_only_the_critic(env_settings, resources):
+    import torch
+
+    settings = _settings(env_settings, env={"success_threshold": 1e-12})
+    vec = make_vec_env(settings, "rewards15", resources / "rewards15", 1, 0)
+    try:
+        model = _ddpg(vec)
+        demos = collect(model, vec, [[0.5, -0.5, 0.25, -0.25]], 4, 0.0, np.random.default_rng(0))
+        observations = torch.as_tensor(demos.observations)
+        before = float(((model.actor(observations) - torch.as_tensor(demos.actions)) ** 2).mean())
+        pretrain(model, demos, bc_steps=300, critic_steps=0, seed=0)
+        after = float(((model.actor(observations) - torch.as_tensor(demos.actions)) ** 2).mean())
+        assert after < 1e-3 < before
+        actor = {k: v.clone() for k, v in model.actor.state_dict().items()}
+        critic = {k: v.clone() for k, v in model.critic.state_dict().items()}
+        for k, v in model.actor_target.state_dict().items():
+            assert torch.equal(v, actor[k])
+        pretrain(model, demos, bc_steps=0, critic_steps=10, seed=0)
+        assert all(torch.equal(v, actor[k]) for k, v in model.actor.state_dict().items())
+        assert not all(torch.equal(v, critic[k]) for k, v in model.critic.state_dict().items())
+        assert all(p.requires_grad for p in model.actor.parameters())
+    finally:
+        vec.close()
+
+
+def test_training_with_demonstrations_counts_them_and_saves_a_plain_policy(env_settings, resources, tmp_path):
+    settings = _settings(env_settings, env={"success_threshold": 1e-12})
+    spec = TrainSpec("td3", "rewards15", 2, 40, {"learning_starts": 10, "batch_size": 8}, n_envs=1,
+                     demonstrations=DEMOS, demo_cycle=((0.5, -0.5, 0.25, -0.25),))
+    model, log, summary = train_policy(spec, settings, resources / "rewards15")
+    assert type(model).__name__ == "TD3WithBC" and model.bc_weight == 1.0
+    assert summary["demonstrations"]["steps"] == 2 and summary["demonstrations"]["cloned_pairs"] == 2
+    assert summary["timesteps"] == 40 and model.num_timesteps == 38
+    assert log.episodes[0]["timesteps"] == 3  # the first learned episode comes after the 2 demonstration steps
+    assert any("2 scripted grasp demonstrations" in note for note in summary["deviations"])
+    loaded, _ = load_policy(save_policy(model, tmp_path / spec.name, spec))
+    assert type(loaded).__name__ == "TD3"
+    observation = np.linspace(0.0, 0.5, 15, dtype=np.float32)
+    np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0],
+                                  model.predict(observation, deterministic=True)[0])
+
+
+def test_demonstrations_are_built_for_ddpg_and_td3_only():
+    with pytest.raises(ValueError, match="built for ddpg and td3, not 'sac'"):
+        TrainSpec("sac", "rewards15", 0, 100, demonstrations=DEMOS, demo_cycle=((0.0, 0.0, 0.0, 0.0),))
+    assert not TrainSpec("sac", "rewards15", 0, 100, demonstrations={**DEMOS, "episodes": 0}).uses_demonstrations
+
+
+def test_reward_history_pad_comes_from_the_env_config_and_the_open_loop_policy_reads_it(env_settings, resources):
+    env = wrap(make(_settings(env_settings, env={"reward_history_pad": 0.5})), "rewards15", resources / "rewards15")
+    try:
+        observation, info = env.reset(seed=0)
+        np.testing.assert_array_equal(observation[:14], np.full(14, 0.5, np.float32))
+        assert observation[14] == np.float32(info["reward"])
+        policy = OpenLoopPolicy([[0.1] * 4, [0.2] * 4, [0.3] * 4], pad=0.5)
+        for step in range(4):
+            np.testing.assert_array_equal(policy.predict(observation)[0], np.float32([0.1, 0.2, 0.3, 0.3][step]))
+            observation, *_ = env.step(np.zeros(4, np.float32))
+    finally:
+        env.close()
