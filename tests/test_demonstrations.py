@@ -7,17 +7,14 @@ import numpy as np
 import pytest
 
 from pepperlift.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, pretrain
-from pepperlift.env import EnvSettings, make
+from pepperlift.env import make
 from pepperlift.evaluation import OpenLoopPolicy
 from pepperlift.policy import TrainSpec, load_policy, make_vec_env, save_policy, train_policy
 from pepperlift.representations import wrap
+from test_levers import _settings  # one copy of the env-settings override helper
 
 DEMOS = {"episodes": 2, "sigma": 0.0, "bc_steps": 50, "critic_steps": 5, "bc_weight": 1.0}
 
-
-def _settings(base: EnvSettings, arm: dict | None = None, env: dict | None = None) -> EnvSettings:
-    return EnvSettings(base.scene, base.camera, base.arm.model_copy(update=arm or {}), base.grasp,
-                       base.env.model_copy(update=env or {}), base.reward_model, base.reward_runtime)
 
 
 def _ddpg(vec_env):
