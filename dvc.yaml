@@ -1,7 +1,8 @@
 # The pipeline. Each stage lists exactly the params and code it depends on.
 # Small results (metrics/, reports/) are cache: false and committed to git; big ones live in the DVC cache.
-# pepperlift/config.py is deliberately no dependency: it only validates params (no defaults, no
-# values of its own), and DVC tracks every param a stage reads key by key.
+# pepperlift/config.py is deliberately no dependency of the stages before the policy grid: there it only
+# validates params (no defaults, no values of its own), and DVC tracks every param a stage reads key by key.
+# The policy stages depend on it: it merges their lever setting (with_policy_setting).
 stages:
   grasp_demo:
     cmd: python stages/grasp_demo.py
@@ -268,7 +269,9 @@ stages:
     outs:
       - models/representations/${item.representation}
 
-  train_policy:
+  # The policy grid: algorithms x representations x policy.seeds, each cell trained with the lever setting
+  # ablation.settings[policy.setting] merged over arm, env and policy (in pepperlift/config.py, hence that dep).
+  train_policy: &train_policy
     matrix:
       algo: ${policy.algorithms}
       representation: ${policy.representations}
@@ -277,6 +280,7 @@ stages:
     deps:
       - stages/train_policy.py
       - stages/common.py
+      - pepperlift/config.py
       - pepperlift/policy.py
       - pepperlift/demonstrations.py
       - pepperlift/env.py
@@ -308,6 +312,8 @@ stages:
       - policy.n_envs
       - policy.replay_buffer_gb
       - policy.torch_threads
+      - policy.setting
+      - ablation.settings.${policy.setting}
     outs:
       - models/policies/${item.algo}-${item.representation}-s${item.seed}
     metrics:
@@ -318,7 +324,15 @@ stages:
           cache: false
           x: step
 
-  evaluate_policy:
+  # The extra seeds of some representations (policy.extra_seeds): the same stage, another matrix.
+  train_policy_extra_seeds:
+    <<: *train_policy
+    matrix:
+      algo: ${policy.algorithms}
+      representation: ${policy.extra_seeds.representations}
+      seed: ${policy.extra_seeds.seeds}
+
+  evaluate_policy: &evaluate_policy
     matrix:
       algo: ${policy.algorithms}
       representation: ${policy.representations}
@@ -328,6 +342,7 @@ stages:
       - stages/evaluate_policy.py
       - stages/train_policy.py
       - stages/common.py
+      - pepperlift/config.py
       - pepperlift/evaluation.py
       - pepperlift/policy.py
       - pepperlift/demonstrations.py
@@ -357,7 +372,10 @@ stages:
       - reward.runtime
       - policy.timesteps.${item.representation}
       - policy.hyperparameters
+      - policy.demonstrations
       - policy.torch_threads
+      - policy.setting
+      - ablation.settings.${policy.setting}
       - evaluation.timesteps
       - evaluation.seed
       - evaluation.min_episodes.${item.representation}
@@ -370,11 +388,19 @@ stages:
           x: episode
           y: reward
 
+  evaluate_policy_extra_seeds:
+    <<: *evaluate_policy
+    matrix:
+      algo: ${policy.algorithms}
+      representation: ${policy.extra_seeds.representations}
+      seed: ${policy.extra_seeds.seeds}
+
   report:
     cmd: python stages/report.py
     deps:
       - stages/report.py
       - stages/common.py
+      - pepperlift/config.py
       - pepperlift/report.py
       - pepperlift/evaluation.py
       - pepperlift/policy.py
@@ -408,6 +434,7 @@ stages:
       - env
       - reward.runtime
       - policy
+      - ablation.settings.${policy.setting}
       - evaluation
     metrics:
       - metrics/results.json:

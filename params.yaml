@@ -88,13 +88,23 @@ policy:
   representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50,
     rewards15]
   seeds: [0]
-  timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 5000,
-    pca50: 5000, rewards15: 5000}
+  extra_seeds:
+    representations: [rewards15]
+    seeds: [1, 2]
+  setting: reach_pad_demos
+  timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 2500,
+    pca50: 2500, rewards15: 10000}
   hyperparameters: {}
   n_envs: 2
   replay_buffer_gb: 4
   torch_threads: 2
-  demonstrations: {episodes: 0, sigma: 0.1, bc_steps: 2000, critic_steps: 2000, bc_weight: 1.0}
+  demonstrations:
+    episodes: 0
+    sigma: 0.1
+    bc_steps: 2000
+    critic_steps: 2000
+    bc_weight: 1.0
+    per_representation: {}
 evaluation:
   timesteps: 500
   min_episodes: {pixels_320x240: 20, pixels_160x120: 20, pixels_80x60: 20, embeddings: 20,
@@ -148,7 +158,12 @@ ablation:
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
-        demonstrations: {episodes: 40}
+        demonstrations:
+          episodes: 40
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
     reach_pad_demos_nobc:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}

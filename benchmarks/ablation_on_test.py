@@ -35,6 +35,10 @@ def main() -> None:
         raise SystemExit(f"error: setting {args.setting!r} is not in ablation.settings")
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     params = parse_params(apply_overrides(raw, base.ablation.settings[args.setting]))
+    if not (ROOT / "models" / "ablation" / args.cell).is_dir():
+        cells = sorted(path.name for path in (ROOT / "models" / "ablation").glob("*") if path.is_dir())
+        raise SystemExit(f"error: no ablation cell {args.cell!r} under models/ablation/ (there: {cells}); "
+                         "run `dvc repro ablation/dvc.yaml` or `dvc pull` first")
     model, _ = load_policy(ROOT / "models" / "ablation" / args.cell)
     env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), base.ablation.representation,
                     ROOT / "models" / "representations" / base.ablation.representation)

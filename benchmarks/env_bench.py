@@ -5,7 +5,8 @@ Run after `dvc repro` has built models/reward and models/representations (defaul
 Prints the figures and writes metrics/benchmark_env.json. Parts of one step: physics (one
 action), the 160x120 reward frame, the reward model, each representation's observation, and
 one SB3 learner update (batch 256, the default) per algorithm and policy network. --full-run
-trains DDPG on rewards15 for 10 000 steps exactly as the train_policy stage does, K times
+trains DDPG on rewards15 for 10 000 steps exactly as the train_policy stage does (with the lever
+setting of policy.setting), K times
 (default 3; target: median <= 10 minutes on 2 cores; the paper: 4 h 45 per policy).
 
 The host's speed varies (this VM: the same 2000-step run took 70 s and, minutes later, 129 s),
@@ -17,6 +18,7 @@ steal share during the run (Linux /proc/stat) and the time at every 1000 steps.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import statistics
 import sys
@@ -31,6 +33,7 @@ sys.path.insert(0, str(ROOT / "stages"))
 from common import load_params  # noqa: E402
 from pepperlift.env import EnvSettings, make  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
+from pepperlift.config import with_policy_setting  # noqa: E402
 from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, algorithm_class, train_policy  # noqa: E402
 from pepperlift.representations import REPRESENTATIONS, wrap  # noqa: E402
 from pepperlift.timing import timed_ms  # noqa: E402
@@ -106,7 +109,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.repeats < 1 or args.runs < 1:
         parser.error(f"--repeats and --runs must be >= 1, got {args.repeats} and {args.runs}")
-    params = load_params()
+    params = with_policy_setting(load_params())  # what the grid trains with (policy.setting)
     import torch
 
     torch.set_num_threads(params.policy.torch_threads)
@@ -148,14 +151,13 @@ def main() -> None:
     report = {
         "command": "python benchmarks/env_bench.py --repeats %d%s" % (
             args.repeats, f" --full-run --runs {args.runs}" * args.full_run),
-        "profile": params.profile, "n_envs": params.policy.n_envs,
+        "profile": params.profile, "setting": params.policy.setting, "n_envs": params.policy.n_envs,
         "step_parts": parts, "observation_only": observations, "env_step_by_representation": steps,
         "learner_update_batch256": learner,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(), "python": platform.python_version(),
     }
     if args.full_run:
-        spec = TrainSpec("ddpg", "rewards15", 0, PAPER_TIMESTEPS, {}, params.policy.n_envs,
-                         params.policy.replay_buffer_gb, params.policy.torch_threads)
+        spec = dataclasses.replace(TrainSpec.from_params(params, "ddpg", "rewards15", 0), timesteps=PAPER_TIMESTEPS)
         runs = []
         for index in range(args.runs):
             runs.append(timed_full_run(spec, settings, resources, params.seed))

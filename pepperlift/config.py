@@ -307,6 +307,14 @@ HYPERPARAMETERS = ("learning_rate", "buffer_size", "learning_starts", "batch_siz
 INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps")
 
 
+class DemonstrationSizes(_Strict):
+    """A representation's own demonstration sizes (unset = ``policy.demonstrations``' value)."""
+
+    episodes: int | None = Field(default=None, ge=1, le=10_000)
+    bc_steps: int | None = Field(default=None, ge=0, le=1_000_000)
+    critic_steps: int | None = Field(default=None, ge=0, le=1_000_000)
+
+
 class DemonstrationsConfig(_Strict):
     """Learning from scripted demonstrations (:mod:`pepperlift.demonstrations`); ``episodes: 0`` = off (the paper)."""
 
@@ -317,6 +325,23 @@ class DemonstrationsConfig(_Strict):
     critic_steps: int = Field(ge=0, le=1_000_000, description="critic updates (actor frozen) before training")
     bc_weight: float = Field(ge=0.0, le=1000.0, description="weight of the cloning loss added after every "
                                                             "actor update during training (0 = none)")
+    per_representation: dict[str, DemonstrationSizes] = Field(
+        description="smaller sizes for the representations whose budgets are cut (pixel learners), when on")
+
+    def for_representation(self, name: str) -> dict:
+        """The sizes ``name`` trains with, as a dict; ``{}`` when demonstrations are off."""
+        if self.episodes == 0:
+            return {}
+        own = self.per_representation.get(name)
+        sizes = own.model_dump(exclude_none=True) if own else {}
+        return {**self.model_dump(exclude={"per_representation"}), **sizes}
+
+
+class ExtraSeedsConfig(_Strict):
+    """More seeds for some representations (the grid is algorithms x representations x seeds plus these)."""
+
+    representations: tuple[str, ...]
+    seeds: tuple[int, ...]
 
 
 class PolicyConfig(_Strict):
@@ -331,6 +356,14 @@ class PolicyConfig(_Strict):
     replay_buffer_gb: float = Field(gt=0.0, le=512.0, description="replay buffers are capped to this size")
     torch_threads: int = Field(ge=1, le=64)
     demonstrations: DemonstrationsConfig
+    setting: str = Field(description="the lever setting of ablation.settings merged over arm, env and policy for "
+                                     "every cell (sb3_defaults = {} = the paper protocol)")
+    extra_seeds: ExtraSeedsConfig
+
+    def cells(self) -> list[tuple[str, str, int]]:
+        """Every (algorithm, representation, seed) of the grid, extra seeds included."""
+        return [(algo, rep, seed) for algo in self.algorithms for rep in self.representations
+                for seed in self.seeds + (self.extra_seeds.seeds if rep in self.extra_seeds.representations else ())]
 
     @model_validator(mode="after")
     def _names(self) -> PolicyConfig:
@@ -348,8 +381,18 @@ class PolicyConfig(_Strict):
             values = getattr(self, field)
             if len(set(values)) != len(values):
                 raise ValueError(f"{field}: values must be distinct, got {list(values)}")
-        if min(self.seeds) < 0:
+        if min(self.seeds + self.extra_seeds.seeds, default=0) < 0:
             raise ValueError("seeds: seeds must be >= 0")
+        extra = self.extra_seeds
+        if set(extra.seeds) & set(self.seeds) or len(set(extra.seeds)) != len(extra.seeds):
+            raise ValueError(f"extra_seeds: seeds {list(extra.seeds)} must be distinct and not in seeds {list(self.seeds)}")
+        stray = [name for name in extra.representations if name not in self.representations]
+        if stray:
+            raise ValueError(f"extra_seeds: representations {stray} are not in policy.representations")
+        for name in self.demonstrations.per_representation:
+            if name not in REPRESENTATIONS:
+                raise ValueError(f"demonstrations: per_representation: unknown representation {name!r}; "
+                                 f"choose from {sorted(REPRESENTATIONS)}")
         missing = [name for name in self.representations if name not in self.timesteps]
         if missing:
             raise ValueError(f"timesteps: no budget for {missing}")
@@ -451,6 +494,9 @@ class Params(_Strict):
         if any(not 1 <= n <= 100_000 for n in self.evaluation.min_episodes.values()):
             raise ValueError(f"evaluation.min_episodes: counts must lie in [1, 100000], "
                              f"got {dict(self.evaluation.min_episodes)}")
+        if self.policy.setting not in self.ablation.settings:
+            raise ValueError(f"policy.setting: {self.policy.setting!r} is not in ablation.settings "
+                             f"{sorted(self.ablation.settings)}")
         if self.policy.demonstrations.episodes > 0 and self.arm.action_mode not in ("reach", "delta"):
             raise ValueError("policy.demonstrations: the scripted grasp is written for arm.action_mode reach or "
                              f"delta, got {self.arm.action_mode!r}; set demonstrations.episodes to 0 or change the mode")
@@ -490,6 +536,17 @@ def _describe(error: ValidationError, source: str) -> str:
         got = "" if item["type"] in ("missing", "value_error") or isinstance(value, dict) else f" (got {value!r})"
         lines.append(f"{source}: {'.'.join(parts) or '(top level)'}: {message}{got}")
     return "\n".join(lines)
+
+
+def with_policy_setting(params: Params) -> Params:
+    """``params`` with ``ablation.settings[policy.setting]`` merged in: what every cell of the policy grid
+    trains and is tested with (the settings are validated here, where they are used)."""
+    name = params.policy.setting
+    overrides = params.ablation.settings[name]
+    if not overrides:
+        return params
+    return parse_params(apply_overrides(params.model_dump(mode="json"), overrides),
+                        source=f"params.yaml + ablation.settings.{name} (policy.setting)")
 
 
 def parse_params(raw: Any, source: str = "params.yaml") -> Params:

@@ -71,11 +71,13 @@ class Demonstrations:
 
 
 def collect(model, vec_env, cycle: list[list[float]], episodes: int, sigma: float,
-            rng: np.random.Generator) -> Demonstrations:
+            rng: np.random.Generator, max_steps: int | None = None) -> Demonstrations:
     """Play ``episodes`` noisy grasp demonstrations in ``vec_env`` into ``model.replay_buffer``.
 
     Each env repeats ``cycle`` from its start until its episode ends; every command gets N(0, sigma)
     noise, clipped to [-1, 1]. The pairs of episodes that the reward model ended are returned for cloning.
+    Playing stops early once ``max_steps`` transitions are in the buffer (episodes still open then are
+    left unfinished there, as a truncation; they are not cloned).
     """
     cycle_array = np.asarray(cycle, dtype=np.float32)
     n_envs = vec_env.num_envs
@@ -84,7 +86,7 @@ def collect(model, vec_env, cycle: list[list[float]], episodes: int, sigma: floa
     open_pairs: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(n_envs)]
     kept: list[tuple[np.ndarray, np.ndarray]] = []
     finished = steps = successes = 0
-    while finished < episodes:
+    while finished < episodes and (max_steps is None or steps < max_steps):
         noise = rng.normal(0.0, sigma, (n_envs, cycle_array.shape[1]))
         actions = np.clip(cycle_array[position % len(cycle_array)] + noise, -1.0, 1.0).astype(np.float32)
         new_observations, rewards, dones, infos = vec_env.step(actions)
@@ -105,8 +107,9 @@ def collect(model, vec_env, cycle: list[list[float]], episodes: int, sigma: floa
                 open_pairs[i], position[i] = [], 0
         observations = new_observations
     if not kept:
-        raise RuntimeError(f"no demonstration of {finished} ended on predicted success; raise "
-                           "policy.demonstrations.episodes or lower its sigma")
+        raise RuntimeError(f"no demonstration of {finished} finished in {steps} steps ended on predicted success; "
+                           "raise policy.demonstrations.episodes (or the cell's timesteps: demonstrations take at "
+                           "most half) or lower its sigma")
     return Demonstrations(finished, steps, successes, np.stack([o for o, _ in kept]).astype(np.float32),
                           np.stack([a for _, a in kept]).astype(np.float32))
 
@@ -119,6 +122,7 @@ def pretrain(model, demos: Demonstrations, bc_steps: int, critic_steps: int, see
 
     th.manual_seed(seed)
     observations, actions = th.as_tensor(demos.observations), th.as_tensor(demos.actions)
+    # An optimiser of its own: SB3's actor optimiser keeps its Adam moments for the RL updates that follow.
     optimizer = th.optim.Adam(model.actor.parameters(), lr=model.lr_schedule(1.0))
     loss = th.zeros(())
     for _ in range(bc_steps):
@@ -136,7 +140,7 @@ def pretrain(model, demos: Demonstrations, bc_steps: int, critic_steps: int, see
         finally:
             for parameter in model.actor.parameters():
                 parameter.requires_grad_(True)
-    return {"bc_loss": round(float(loss), 6), "bc_steps": bc_steps, "critic_steps": critic_steps}
+    return {"bc_loss": round(float(loss.detach()), 6), "bc_steps": bc_steps, "critic_steps": critic_steps}
 
 
 def with_behaviour_cloning(algorithm_class):

@@ -51,14 +51,15 @@ class EnvSettings:
                    params.reward.runtime, reward_threads)
 
 
-def env_deviations(arm: ArmConfig, env: EnvConfig) -> list[str]:
-    """How the environment differs from the paper's protocol (empty = the paper's)."""
+def env_deviations(arm: ArmConfig, env: EnvConfig, representation: str | None = None) -> list[str]:
+    """How the environment differs from the paper's protocol (empty = the paper's); ``representation``
+    given, only what reaches that representation's cells."""
     notes = []
     if env.reward_temperature != 1.0:
         notes.append(f"reward temperature {env.reward_temperature:g} (paper: the classifier's probability)")
     if env.success_bootstrap:
         notes.append("episodes ended by predicted success are bootstrapped (truncated), not terminal")
-    if env.reward_history_pad != 0.0:
+    if env.reward_history_pad != 0.0 and representation in (None, "rewards15"):
         notes.append(f"rewards15 history starts filled with {env.reward_history_pad:g} (the paper does not say; "
                      "ours was 0)")
     if arm.action_mode == "reach":

@@ -83,11 +83,11 @@ class TrainSpec:
         from pepperlift.env import env_deviations
 
         cfg = params.policy
-        demonstrations = cfg.demonstrations.model_dump() if cfg.demonstrations.episodes > 0 else {}
+        demonstrations = cfg.demonstrations.for_representation(representation)
         cycle = tuple(map(tuple, grasp_cycle(params.demo, params.arm))) if demonstrations else ()
         return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
                    cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads,
-                   tuple(env_deviations(params.arm, params.env)), demonstrations, cycle)
+                   tuple(env_deviations(params.arm, params.env, representation)), demonstrations, cycle)
 
     @property
     def name(self) -> str:
@@ -103,8 +103,8 @@ class TrainSpec:
                 f"{k}={v}" for k, v in sorted(self.hyperparameters.items())))
         if self.uses_demonstrations:
             d = self.demonstrations
-            notes.append(f"learns from {d['episodes']} scripted grasp demonstrations (noise sigma {d['sigma']:g}, "
-                         f"their steps counted in the budget): the actor cloned from those the reward model ended "
+            notes.append(f"learns from up to {d['episodes']} scripted grasp demonstrations (noise sigma "
+                         f"{d['sigma']:g}, at most half the budget, their steps counted in it): the actor cloned from those the reward model ended "
                          f"({d['bc_steps']} steps), the critic pre-fitted ({d['critic_steps']} updates), cloning "
                          f"loss weight {d['bc_weight']:g} during training")
         return notes
@@ -236,6 +236,9 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
                              "steps; lower policy.demonstrations.episodes or raise the budget")
         model.learn(total_timesteps=spec.timesteps - offset, callback=_callback(log, live, progress, offset))
         seconds = time.perf_counter() - start
+        if live is not None and not log.episodes:  # a budget too short to end an episode: still one point
+            live.log_metric("timesteps", offset + int(model.num_timesteps))
+            live.next_step()
     finally:
         env.close()
     episodes = log.episodes
@@ -244,6 +247,9 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "timesteps": int(model.num_timesteps) + offset, "train_seconds": round(seconds, 1),
         "seconds_per_step": round(seconds / max(1, model.num_timesteps + offset), 4),
         "episodes": len(episodes), "buffer_size": kwargs["buffer_size"],
+        # SB3 updates nothing in its first learning_starts steps (uniform random actions): a cut budget may
+        # leave a policy with no RL update at all, only what the demonstrations taught it.
+        "gradient_updates": int(model._n_updates),
         "hyperparameters": {k: v for k, v in kwargs.items()},
         "paper_protocol": not spec.deviations(), "deviations": spec.deviations(),
         "mean_episode_reward": _mean([e["reward"] for e in episodes]),
@@ -264,8 +270,9 @@ def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
     from pepperlift.demonstrations import collect, pretrain
 
     d = spec.demonstrations
-    demos = collect(model, env, [list(c) for c in spec.demo_cycle], d["episodes"], d["sigma"],
-                    np.random.default_rng([spec.seed, 8_000_001]))
+    # model.get_env(): the env as SB3 wraps it (image observations transposed to channels first).
+    demos = collect(model, model.get_env(), [list(c) for c in spec.demo_cycle], d["episodes"], d["sigma"],
+                    np.random.default_rng([spec.seed, 8_000_001]), max_steps=spec.timesteps // 2)
     fitted = pretrain(model, demos, d["bc_steps"], d["critic_steps"], spec.seed)
     model.demonstration_pairs = (torch.as_tensor(demos.observations), torch.as_tensor(demos.actions))
     model.bc_weight = float(d["bc_weight"])

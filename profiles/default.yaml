@@ -129,13 +129,18 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   algorithms: [ddpg, td3]
   representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50, rewards15]
   seeds: [0]
+  extra_seeds:             # the reward state, the paper's idea, gets three seeds (mean and spread, not one run)
+    representations: [rewards15]
+    seeds: [1, 2]
+  setting: reach_pad_demos # the lever setting (ablation.settings) every cell trains with: the one that lifts,
+                           # chosen on validation (reports/ablation.md); sb3_defaults = the paper protocol
   timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
     pixels_320x240: 120    # pixel learners: ~10 s (320x240), 1.7 s, 0.25 s per update on 2 cores
     pixels_160x120: 200
     pixels_80x60: 600
-    embeddings: 5000       # vector cells: half the paper's budget, the same for all three so they
-    pca50: 5000            # compare fairly; at 10000 the grid alone takes ~1 h 30 and the profile
-    rewards15: 5000        # misses its 2 h target (physics is ~56 ms of each ~75 ms env step)
+    embeddings: 2500       # cut so the profile keeps its 2 h target with rewards15 at 10000 x 3 seeds
+    pca50: 2500
+    rewards15: 10000       # the paper's budget
   hyperparameters: {}      # overrides of SB3's defaults; {} = SB3 defaults (the paper protocol)
   n_envs: 2                # environments in parallel processes (gradient_steps=-1 keeps 1 update/transition)
   replay_buffer_gb: 4      # cap of each replay buffer (the one allowed deviation, for image observations)
@@ -146,6 +151,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
     bc_steps: 2000         # behaviour cloning of the reward-model-successful demonstrations, before training
     critic_steps: 2000     # critic fitted to the buffer with the actor frozen, before training
     bc_weight: 1.0         # cloning loss added after every actor update during training
+    per_representation: {} # smaller episodes / bc_steps / critic_steps for some representations
 
 evaluation:                # deterministic actions in fresh episodes seeded evaluation.seed + k
   timesteps: 500           # the paper: 10000
@@ -196,7 +202,14 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
     reach_pad_demos:         # learning from 40 scripted grasp demonstrations (the lever that lifts)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}   # at temperature 1 the policy must see which step it is at
-      policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40}}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          per_representation:  # pixel learners: budgets of 120-600 steps and ~0.25-10 s per update
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}

@@ -2,6 +2,8 @@
 # Overrides profiles/default.yaml; later stages add their paper-protocol values here.
 profile: paper
 policy:
+  setting: sb3_defaults   # SB3 defaults, incremental actions, no demonstrations: the paper protocol
+  extra_seeds: {representations: [], seeds: []}
   seeds: [0, 1, 2, 3, 4]
   timesteps:
     pixels_320x240: 10000

@@ -30,6 +30,8 @@ representations:
   pca:
     max_images: 100
 policy:
+  setting: sb3_defaults   # the quick path; tests train the demonstrations path directly
+  extra_seeds: {representations: [], seeds: []}
   timesteps:
     pixels_320x240: 100
     pixels_160x120: 100

@@ -8,17 +8,17 @@ from __future__ import annotations
 
 import sys
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
+from common import ROOT, exit_cleanly_on_sigterm
 from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import episodes_csv, evaluate, summarize
 from pepperlift.io import atomic_write_bytes, write_json
 from pepperlift.policy import build_env, load_policy
-from train_policy import parse_cell
+from train_policy import load_grid_params, parse_cell
 
 
 def main() -> None:
-    params = load_params()
+    params = load_grid_params()
     spec = parse_cell(params)
     exit_cleanly_on_sigterm()
     import torch

@@ -15,9 +15,19 @@ from pathlib import Path
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
 from pepperlift.artifacts import ArtifactError
+from pepperlift.config import ConfigError, Params, with_policy_setting
 from pepperlift.env import EnvSettings
 from pepperlift.io import write_json
 from pepperlift.policy import TrainSpec, save_policy, train_policy
+
+
+def load_grid_params() -> Params:
+    """params.yaml with ``ablation.settings[policy.setting]`` merged in (exit 2 naming a bad key)."""
+    try:
+        return with_policy_setting(load_params())
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def parse_cell(params) -> TrainSpec:
@@ -28,16 +38,20 @@ def parse_cell(params) -> TrainSpec:
     args = parser.parse_args()
     cfg = params.policy
     for value, allowed, key in ((args.algo, cfg.algorithms, "algorithms"),
-                                (args.representation, cfg.representations, "representations"),
-                                (args.seed, cfg.seeds, "seeds")):
+                                (args.representation, cfg.representations, "representations")):
         if value not in allowed:
             print(f"error: {value!r} is not in policy.{key} {list(allowed)}", file=sys.stderr)
             raise SystemExit(2)
+    seeds = [seed for algo, rep, seed in cfg.cells() if (algo, rep) == (args.algo, args.representation)]
+    if args.seed not in seeds:
+        print(f"error: seed {args.seed} is not one of {args.representation}'s seeds {seeds} (policy.seeds, "
+              "policy.extra_seeds)", file=sys.stderr)
+        raise SystemExit(2)
     return TrainSpec.from_params(params, args.algo, args.representation, args.seed)
 
 
 def main() -> None:
-    params = load_params()
+    params = load_grid_params()
     spec = parse_cell(params)
     exit_cleanly_on_sigterm()
     settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)

@@ -86,6 +86,13 @@ def test_committed_params_yaml_is_a_generated_profile():
     ("policy.demonstrations.sigma", -0.1, "policy.demonstrations.sigma"),  # negative noise
     ("policy.demonstrations.episodes", 2.5, "policy.demonstrations.episodes"),  # float for int
     ("policy.demonstrations", KeyError, "policy.demonstrations"),        # missing section
+    ("policy.setting", "reach_fast", "policy.setting"),                  # names no ablation setting
+    ("policy.extra_seeds.seeds", [0, 1], "policy.extra_seeds"),          # seed 0 is in policy.seeds
+    ("policy.extra_seeds.representations", ["pca51"], "policy.extra_seeds"),  # not a trained representation
+    ("policy.demonstrations.per_representation", {"pixels_1x1": {"episodes": 2}},
+     "policy.demonstrations: per_representation: unknown representation 'pixels_1x1'"),  # unknown name
+    ("policy.demonstrations.per_representation", {"pca50": {"episodez": 2}},
+     "policy.demonstrations.per_representation.pca50.episodez"),         # typo key
 ])
 def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
     with pytest.raises(ConfigError) as error:
@@ -121,3 +128,42 @@ def test_stage_with_bad_params_exits_nonzero_before_writing(tmp_path, default_ra
     assert result.returncode == 2
     assert "demo.trials" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "reports").exists() and not (tmp_path / "metrics").exists()
+
+
+def test_the_grid_lists_every_cell_once_with_its_extra_seeds(default_raw):
+    raw = broken(default_raw, "policy.representations", ["pca50", "rewards15"])
+    raw = broken(raw, "evaluation.filmstrip_representations", ["rewards15"])
+    policy = parse_params(raw).policy
+    assert policy.extra_seeds.representations == ("rewards15",) and policy.extra_seeds.seeds == (1, 2)
+    assert policy.cells() == [("ddpg", "pca50", 0), ("ddpg", "rewards15", 0), ("ddpg", "rewards15", 1),
+                              ("ddpg", "rewards15", 2), ("td3", "pca50", 0), ("td3", "rewards15", 0),
+                              ("td3", "rewards15", 1), ("td3", "rewards15", 2)]
+
+
+def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
+    from pepperlift.config import with_policy_setting
+
+    default = with_policy_setting(parse_params(yaml.safe_load(render_profile("default", ROOT / "profiles"))))
+    assert default.policy.setting == "reach_pad_demos"
+    assert (default.arm.action_mode, default.env.reward_history_pad) == ("reach", 0.5)
+    assert dict(default.policy.hyperparameters) == {"action_noise_sigma": 0.1}
+    assert default.policy.demonstrations.for_representation("rewards15") == {
+        "episodes": 40, "sigma": 0.1, "bc_steps": 2000, "critic_steps": 2000, "bc_weight": 1.0}
+    assert default.policy.demonstrations.for_representation("pixels_320x240") == {
+        "episodes": 2, "sigma": 0.1, "bc_steps": 200, "critic_steps": 0, "bc_weight": 1.0}
+    raw_paper = parse_params(yaml.safe_load(render_profile("paper", ROOT / "profiles")))
+    paper = with_policy_setting(raw_paper)
+    assert paper == raw_paper and paper.policy.setting == "sb3_defaults"
+    assert (paper.arm.action_mode, paper.env.reward_history_pad, dict(paper.policy.hyperparameters)) == (
+        "incremental", 0.0, {})
+    assert [paper.policy.demonstrations.for_representation(r) for r in paper.policy.representations] == [{}] * 6
+
+
+def test_a_setting_that_breaks_params_is_named_when_the_grid_merges_it(default_raw):
+    from pepperlift.config import with_policy_setting
+
+    raw = broken(default_raw, "ablation.settings.noise", {"policy": {"hyperparameters": {"batch_szie": 8}}})
+    params = parse_params(broken(raw, "policy.setting", "noise"))  # the settings are checked where they are used
+    with pytest.raises(ConfigError, match=r"params.yaml \+ ablation.settings.noise \(policy.setting\): "
+                                          r"policy.hyperparameters: unknown key 'batch_szie'"):
+        with_policy_setting(params)

@@ -61,7 +61,7 @@ def test_collect_refuses_demonstrations_that_never_succeed(env_settings, resourc
     settings = _settings(env_settings, env={"success_threshold": 1.0, "max_episode_steps": 2})
     vec = make_vec_env(settings, "rewards15", resources / "rewards15", 1, 0)
     try:
-        with pytest.raises(RuntimeError, match="no demonstration of 2 ended on predicted success"):
+        with pytest.raises(RuntimeError, match="no demonstration of 2 finished in 4 steps ended on predicted success"):
             collect(_ddpg(vec), vec, [[0.0, 0.0, 0.0, 0.0]], 2, 0.0, np.random.default_rng(0))
     finally:
         vec.close()
@@ -127,3 +127,41 @@ def test_reward_history_pad_comes_from_the_env_config_and_the_open_loop_policy_r
             observation, *_ = env.step(np.zeros(4, np.float32))
     finally:
         env.close()
+
+
+def test_collect_stops_at_max_steps(env_settings, resources):
+    settings = _settings(env_settings, env={"success_threshold": 1e-12})  # one-step episodes
+    vec = make_vec_env(settings, "rewards15", resources / "rewards15", 1, 0)
+    try:
+        model = _ddpg(vec)
+        demos = collect(model, vec, [[0.1, 0.2, 0.3, 0.4]], 10, 0.0, np.random.default_rng(0), max_steps=4)
+    finally:
+        vec.close()
+    assert demos.summary() == {"episodes": 4, "steps": 4, "predicted_successes": 4, "cloned_pairs": 4}
+    assert model.replay_buffer.pos == 4
+
+
+def test_image_policies_learn_from_demonstrations_in_the_layout_sb3_stores(env_settings, resources):
+    """SB3 transposes image observations to channels first: the demonstrations must go in that way too."""
+    settings = _settings(env_settings, env={"success_threshold": 1e-12})
+    spec = TrainSpec("ddpg", "pixels_80x60", 0, 12, {"learning_starts": 2, "batch_size": 4, "buffer_size": 50},
+                     n_envs=1, demonstrations={**DEMOS, "episodes": 20, "bc_steps": 3, "critic_steps": 2},
+                     demo_cycle=((0.5, -0.5, 0.25, -0.25),))
+    model, log, summary = train_policy(spec, settings, resources / "pixels_80x60")
+    assert summary["demonstrations"]["steps"] == 6  # at most half the budget, though 20 episodes were asked for
+    assert model.replay_buffer.observations.shape[-3:] == (3, 60, 80)
+    assert summary["timesteps"] == 12 and summary["gradient_updates"] > 0
+
+
+def test_grid_cells_take_their_representations_demonstration_sizes_and_deviations(default_raw):
+    from pepperlift.config import parse_params, with_policy_setting
+
+    params = with_policy_setting(parse_params(default_raw))
+    pixels = TrainSpec.from_params(params, "td3", "pixels_320x240", 0)
+    rewards = TrainSpec.from_params(params, "td3", "rewards15", 1)
+    assert (pixels.demonstrations["episodes"], pixels.demonstrations["critic_steps"]) == (2, 0)
+    assert (rewards.demonstrations["episodes"], rewards.demonstrations["critic_steps"]) == (40, 2000)
+    assert pixels.demo_cycle == rewards.demo_cycle and len(pixels.demo_cycle) == 3
+    # The rewards15 history padding is a deviation of the rewards15 cells only.
+    assert not any("history" in note for note in pixels.deviations())
+    assert any("rewards15 history starts filled with 0.5" in note for note in rewards.deviations())
