@@ -15,6 +15,15 @@ from pepperlift.profiles import load_yaml, render_profile  # noqa: E402
 from pepperlift.config import parse_params  # noqa: E402
 
 
+def default_signals() -> None:
+    """``preexec_fn`` for a stage the test interrupts: SIGINT back to its default. A shell that starts a
+    command in the background (``cmd &`` without job control) leaves SIGINT ignored in it and its
+    children, and Python then never raises KeyboardInterrupt."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def profile_params(name: str) -> Params:
     import yaml
 

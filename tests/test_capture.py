@@ -13,7 +13,7 @@ import time
 import pytest
 from PIL import Image
 
-from conftest import ROOT
+from conftest import ROOT, default_signals
 from pepperlift import capture
 from pepperlift.capture import INDEX_NAME, SHEET_NAME, capture_session, read_index, session_offsets
 from pepperlift.task import WorldState, is_success
@@ -102,6 +102,7 @@ def _stage_copy(tmp_path):
 def test_interrupted_capture_stage_leaves_no_partial_output_and_reruns(tmp_path, signum):
     repo = _stage_copy(tmp_path)
     process = subprocess.Popen([sys.executable, "stages/capture.py"], cwd=repo, stdin=subprocess.DEVNULL,
+                               preexec_fn=default_signals,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.time() + 120
     while not list((repo / "data").glob(".capture.*/*")) and time.time() < deadline:

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import ROOT
+from conftest import ROOT, default_signals
 
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
@@ -289,7 +289,7 @@ def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
     episodes = (root / "models" / "policies" / CELL / "episodes.csv").read_text()
     process = subprocess.Popen([sys.executable, "stages/train_policy.py", *CELL_ARGS], cwd=root, env=ENV,
                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               start_new_session=True)
+                               start_new_session=True, preexec_fn=default_signals)
     deadline = time.time() + 180
     while len(_env_workers(process.pid)) < 2 and time.time() < deadline:
         time.sleep(0.2)

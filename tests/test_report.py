@@ -1,0 +1,41 @@
+"""The results table's arithmetic: mean/std over seeds, the best run, the paper's figures (exact values)."""
+
+from __future__ import annotations
+
+import pytest
+
+from pepperlift.report import aggregate, best_run, table_markdown
+
+
+def _evaluation(seed: int, gt: float, task: float, reward: float, representation: str = "rewards15") -> dict:
+    return {"cell": f"td3-{representation}-s{seed}", "algorithm": "td3", "representation": representation,
+            "seed": seed, "train_timesteps": 10000, "paper_protocol": False, "deviations": [f"note {seed % 2}"],
+            "episodes": 100, "avg_reward": reward, "avg_task_success_pct": task, "gt_success_rate": gt,
+            "predicted_success_rate": gt - 0.1, "disagreement_rate": 0.1, "mean_episode_length": 10.0 + seed,
+            "gt_success_ci95": [gt - 0.05, gt + 0.05]}
+
+
+def test_aggregate_gives_mean_std_over_seeds_the_best_run_and_the_paper():
+    runs = [_evaluation(2, 0.83, 77.0, 0.9), _evaluation(0, 0.88, 65.5, 0.87), _evaluation(1, 0.86, 82.0, 1.1)]
+    cell = aggregate(runs, ["td3"], ["rewards15"])["td3-rewards15"]
+    assert cell["seeds"] == [0, 1, 2] and cell["test_episodes"] == [100, 100, 100]
+    assert cell["gt_success_rate"] == {"mean": pytest.approx(0.856667), "std": pytest.approx(0.020548),
+                                       "min": 0.83, "max": 0.88}
+    assert cell["mean_episode_length"]["mean"] == 11.0
+    assert cell["best"]["seed"] == 0 and cell["best"]["gt_success_rate"] == 0.88  # GT first, not task success
+    assert cell["best"]["gt_success_ci95"] == [pytest.approx(0.83), pytest.approx(0.93)]
+    assert cell["paper"] == {"avg_reward": 2.326, "avg_task_success_pct": 96.78}
+    assert cell["deviations"] == ["note 0", "note 1"] and cell["paper_protocol"] is False
+    assert "0.880 [0.830, 0.930] (0.857 ± 0.021) †" in table_markdown(
+        {"td3-rewards15": cell}, ["td3"], ["rewards15"])
+
+
+def test_best_run_breaks_ties_on_task_success_then_reward_then_the_lowest_seed():
+    tied = [_evaluation(3, 0.5, 10.0, 1.0), _evaluation(1, 0.5, 10.0, 1.0), _evaluation(2, 0.5, 10.0, 0.9)]
+    assert best_run(tied)["seed"] == 1
+    assert best_run([*tied, _evaluation(4, 0.5, 11.0, 0.1)])["seed"] == 4
+
+
+def test_aggregate_names_a_missing_cell():
+    with pytest.raises(ValueError, match="no result for representation 'pca50' x td3"):
+        aggregate([_evaluation(0, 0.5, 1.0, 1.0)], ["td3"], ["rewards15", "pca50"])
