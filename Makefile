@@ -27,9 +27,11 @@ meshes: venv
 repro: setup
 	PATH="$(abspath $(VENV))/bin:$$PATH" dvc repro
 
-# pytest exits 5 when it collects no test: treat that as a failure too.
+# pytest exits 5 when it collects no test: treat that as a failure too. Two workers (pytest-xdist), one
+# file each at a time: the smoke pipeline checks (tests/test_pipeline.py, scheduled first) on one core,
+# the unit tests beside them on the other.
 test: setup
-	$(PY) -m pytest $(PYTEST_ARGS); rc=$$?; \
+	$(PY) -m pytest -n 2 --dist loadfile $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 bench: setup

@@ -1,22 +1,23 @@
-# The pipeline. Each stage lists exactly the params and code it depends on.
+# The pipeline. Each stage lists exactly the params and code it depends on: its script and every module of
+# pepperlift/ and stages/ that the script imports, directly or not (tests/test_dvc_deps.py derives that
+# list from the imports and fails when a dep is missing).
 # Small results (metrics/, reports/) are cache: false and committed to git; big ones live in the DVC cache.
-# pepperlift/config.py is deliberately no dependency of the stages before the policy grid: there it only
-# validates params (no defaults, no values of its own), and DVC tracks every param a stage reads key by key.
-# The policy stages depend on it: it merges their lever setting (with_policy_setting).
 stages:
   grasp_demo:
     cmd: python stages/grasp_demo.py
     deps:
       - stages/grasp_demo.py
       - stages/common.py
-      - pepperlift/sim.py
+      - pepperlift/config.py
+      - pepperlift/demo.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
       - pepperlift/meshes.py
       - pepperlift/robot.py
-      - pepperlift/task.py
       - pepperlift/scene.py
-      - pepperlift/demo.py
       - pepperlift/sheets.py
-      - pepperlift/io.py
+      - pepperlift/sim.py
+      - pepperlift/task.py
       - pepperlift/assets
     params:
       - seed
@@ -30,7 +31,6 @@ stages:
           cache: false
       - reports/grasp_miss_filmstrip.png:
           cache: false
-    metrics:
       - metrics/grasp_demo.json:
           cache: false
 
@@ -40,14 +40,17 @@ stages:
       - stages/capture.py
       - stages/common.py
       - pepperlift/capture.py
-      - pepperlift/sim.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/demo.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
       - pepperlift/meshes.py
       - pepperlift/robot.py
-      - pepperlift/task.py
       - pepperlift/scene.py
-      - pepperlift/demo.py
       - pepperlift/sheets.py
-      - pepperlift/io.py
+      - pepperlift/sim.py
+      - pepperlift/task.py
       - pepperlift/assets
     params:
       - seed
@@ -61,7 +64,6 @@ stages:
       - data/capture
       - reports/capture_contact_sheet_session_00.png:
           cache: false
-    metrics:
       - metrics/capture.json:
           cache: false
 
@@ -74,8 +76,10 @@ stages:
       - stages/train_classifier.py
       - stages/common.py
       - pepperlift/classifier.py
-      - pepperlift/capture.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
       - pepperlift/io.py
+      - pepperlift/joints.py
       - data/capture
     params:
       - seed
@@ -88,7 +92,6 @@ stages:
       - classifier.learning_rate
     outs:
       - models/classifier/e${item.epochs}-b${item.batch_size}
-    metrics:
       - metrics/classifier/e${item.epochs}-b${item.batch_size}.json:
           cache: false
     plots:
@@ -101,19 +104,20 @@ stages:
     deps:
       - stages/mine_examples.py
       - stages/common.py
-      - pepperlift/mining.py
-      - pepperlift/reward.py
       - pepperlift/artifacts.py
       - pepperlift/classifier.py
-      - pepperlift/capture.py
-      - pepperlift/demo.py
-      - pepperlift/sheets.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/mining.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
-      - pepperlift/meshes.py
-      - pepperlift/robot.py
       - pepperlift/task.py
-      - pepperlift/io.py
+      - pepperlift/timing.py
       - pepperlift/assets
       - models/classifier
       - metrics/classifier
@@ -132,7 +136,6 @@ stages:
       - mining.workers
     outs:
       - data/mined
-    metrics:
       - metrics/mining.json:
           cache: false
 
@@ -141,19 +144,20 @@ stages:
     deps:
       - stages/retrain_classifier.py
       - stages/common.py
-      - pepperlift/mining.py
-      - pepperlift/reward.py
       - pepperlift/artifacts.py
       - pepperlift/classifier.py
-      - pepperlift/capture.py
-      - pepperlift/demo.py
-      - pepperlift/sheets.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/mining.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
-      - pepperlift/meshes.py
-      - pepperlift/robot.py
       - pepperlift/task.py
-      - pepperlift/io.py
+      - pepperlift/timing.py
       - pepperlift/assets
       - data/capture
       - data/mined
@@ -169,7 +173,6 @@ stages:
       - mining
     outs:
       - models/classifier_round2
-    metrics:
       - metrics/classifier_round2.json:
           cache: false
 
@@ -177,13 +180,15 @@ stages:
     cmd: python stages/export_reward.py
     deps:
       - stages/export_reward.py
-      - pepperlift/timing.py
       - stages/common.py
-      - pepperlift/reward.py
       - pepperlift/artifacts.py
       - pepperlift/classifier.py
-      - pepperlift/capture.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
       - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/reward.py
+      - pepperlift/timing.py
       - data/capture
       - models/classifier_round2
       - metrics/classifier
@@ -196,8 +201,10 @@ stages:
       - reward.latency_repeats
     outs:
       - models/reward
-    metrics:
       - metrics/reward_model.json:
+          cache: false
+    metrics:
+      - metrics/headline_reward_model.json:
           cache: false
     plots:
       - reports/reward/test_confusion.csv:
@@ -216,15 +223,21 @@ stages:
     deps:
       - stages/reward_curve.py
       - stages/common.py
-      - pepperlift/reward.py
+      - pepperlift/artifacts.py
       - pepperlift/classifier.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
       - pepperlift/demo.py
-      - pepperlift/sheets.py
-      - pepperlift/scene.py
-      - pepperlift/sim.py
-      - pepperlift/robot.py
-      - pepperlift/task.py
       - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
+      - pepperlift/scene.py
+      - pepperlift/sheets.py
+      - pepperlift/sim.py
+      - pepperlift/task.py
+      - pepperlift/timing.py
       - pepperlift/assets
       - models/reward
     params:
@@ -253,13 +266,14 @@ stages:
     deps:
       - stages/prepare_representation.py
       - stages/common.py
-      - pepperlift/representations.py
-      - pepperlift/pca.py
-      - pepperlift/encoders.py
       - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/capture.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/encoders.py
       - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/pca.py
+      - pepperlift/representations.py
       - data/capture
     params:
       - seed
@@ -270,7 +284,7 @@ stages:
       - models/representations/${item.representation}
 
   # The policy grid: algorithms x representations x policy.seeds, each cell trained with the lever setting
-  # ablation.settings[policy.setting] merged over arm, env and policy (in pepperlift/config.py, hence that dep).
+  # ablation.settings[policy.setting] merged over arm, env and policy (pepperlift.policy.grid_params).
   train_policy: &train_policy
     matrix:
       algo: ${policy.algorithms}
@@ -280,22 +294,26 @@ stages:
     deps:
       - stages/train_policy.py
       - stages/common.py
-      - pepperlift/config.py
-      - pepperlift/policy.py
-      - pepperlift/demonstrations.py
-      - pepperlift/env.py
-      - pepperlift/representations.py
-      - pepperlift/pca.py
-      - pepperlift/encoders.py
       - pepperlift/artifacts.py
-      - pepperlift/reward.py
       - pepperlift/classifier.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/demonstrations.py
+      - pepperlift/encoders.py
+      - pepperlift/env.py
+      - pepperlift/evaluation.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/pca.py
+      - pepperlift/policy.py
+      - pepperlift/representations.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
-      - pepperlift/meshes.py
-      - pepperlift/robot.py
       - pepperlift/task.py
-      - pepperlift/io.py
+      - pepperlift/timing.py
       - pepperlift/assets
       - models/reward
       - models/representations/${item.representation}
@@ -316,7 +334,6 @@ stages:
       - ablation.settings.${policy.setting}
     outs:
       - models/policies/${item.algo}-${item.representation}-s${item.seed}
-    metrics:
       - metrics/policies/${item.algo}-${item.representation}-s${item.seed}.json:
           cache: false
     plots:
@@ -340,25 +357,27 @@ stages:
     cmd: python stages/evaluate_policy.py --algo ${item.algo} --representation ${item.representation} --seed ${item.seed}
     deps:
       - stages/evaluate_policy.py
-      - stages/train_policy.py
       - stages/common.py
-      - pepperlift/config.py
-      - pepperlift/evaluation.py
-      - pepperlift/policy.py
-      - pepperlift/demonstrations.py
-      - pepperlift/env.py
-      - pepperlift/representations.py
-      - pepperlift/pca.py
-      - pepperlift/encoders.py
       - pepperlift/artifacts.py
-      - pepperlift/reward.py
       - pepperlift/classifier.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/demonstrations.py
+      - pepperlift/encoders.py
+      - pepperlift/env.py
+      - pepperlift/evaluation.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/pca.py
+      - pepperlift/policy.py
+      - pepperlift/representations.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
-      - pepperlift/meshes.py
-      - pepperlift/robot.py
       - pepperlift/task.py
-      - pepperlift/io.py
+      - pepperlift/timing.py
       - pepperlift/assets
       - models/reward
       - models/representations/${item.representation}
@@ -379,7 +398,7 @@ stages:
       - evaluation.timesteps
       - evaluation.seed
       - evaluation.min_episodes.${item.representation}
-    metrics:
+    outs:
       - metrics/eval/${item.algo}-${item.representation}-s${item.seed}.json:
           cache: false
     plots:
@@ -400,25 +419,28 @@ stages:
     deps:
       - stages/report.py
       - stages/common.py
-      - pepperlift/config.py
-      - pepperlift/report.py
-      - pepperlift/evaluation.py
-      - pepperlift/policy.py
-      - pepperlift/demonstrations.py
-      - pepperlift/sheets.py
-      - pepperlift/env.py
-      - pepperlift/representations.py
-      - pepperlift/pca.py
-      - pepperlift/encoders.py
       - pepperlift/artifacts.py
-      - pepperlift/reward.py
       - pepperlift/classifier.py
-      - pepperlift/scene.py
-      - pepperlift/sim.py
-      - pepperlift/meshes.py
-      - pepperlift/robot.py
-      - pepperlift/task.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/demonstrations.py
+      - pepperlift/encoders.py
+      - pepperlift/env.py
+      - pepperlift/evaluation.py
       - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/pca.py
+      - pepperlift/policy.py
+      - pepperlift/report.py
+      - pepperlift/representations.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
+      - pepperlift/scene.py
+      - pepperlift/sheets.py
+      - pepperlift/sim.py
+      - pepperlift/task.py
+      - pepperlift/timing.py
       - pepperlift/assets
       - models/reward
       - models/representations
@@ -436,13 +458,16 @@ stages:
       - policy
       - ablation.settings.${policy.setting}
       - evaluation
-    metrics:
-      - metrics/results.json:
-          cache: false
     outs:
       - reports/results.md:
           cache: false
       - reports/filmstrips:
+          cache: false
+      - metrics/results.json:
+          cache: false
+    # The headline `dvc metrics show` prints: one small flat file per (algorithm, representation), best of seeds.
+    metrics:
+      - metrics/headline:
           cache: false
     plots:
       - reports/results/success_by_representation.csv:
@@ -457,7 +482,5 @@ stages:
       - reports/results/success_by_representation.png:
           cache: false
 
-# Written by benchmark scripts (not stages): `make bench`, `python benchmarks/open_loop_ceiling.py`.
-metrics:
-  - metrics/benchmark_sim.json
-  - metrics/open_loop_ceiling.json
+# Every other JSON under metrics/ (capture, classifiers, training, evaluations, results.json, benchmarks)
+# is a plain output: `dvc metrics show metrics/results.json` (or any file, or `-R metrics/eval`) reads it.

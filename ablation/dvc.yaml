@@ -15,21 +15,26 @@ stages:
     deps:
       - stages/ablation_cell.py
       - stages/common.py
-      - pepperlift/config.py
-      - pepperlift/evaluation.py
-      - pepperlift/policy.py
-      - pepperlift/demonstrations.py
-      - pepperlift/env.py
-      - pepperlift/representations.py
       - pepperlift/artifacts.py
-      - pepperlift/reward.py
       - pepperlift/classifier.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/demonstrations.py
+      - pepperlift/encoders.py
+      - pepperlift/env.py
+      - pepperlift/evaluation.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/pca.py
+      - pepperlift/policy.py
+      - pepperlift/representations.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
-      - pepperlift/meshes.py
-      - pepperlift/robot.py
       - pepperlift/task.py
-      - pepperlift/io.py
+      - pepperlift/timing.py
       - pepperlift/assets
       - models/reward
       - models/representations/rewards15
@@ -64,10 +69,11 @@ stages:
       - stages/ablation_report.py
       - stages/common.py
       - pepperlift/ablation.py
+      - pepperlift/config.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
       - pepperlift/report.py
       - pepperlift/sheets.py
-      - pepperlift/io.py
-      - pepperlift/config.py
       - metrics/ablation
       - models/reward
     params:

@@ -11,17 +11,14 @@ import argparse
 import sys
 from pathlib import Path
 
-import yaml
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "stages"))
 
 from common import load_params  # noqa: E402
-from pepperlift.config import apply_overrides, parse_params  # noqa: E402
 from pepperlift.env import EnvSettings  # noqa: E402
 from pepperlift.evaluation import evaluate, summarize  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
-from pepperlift.policy import build_env, load_policy  # noqa: E402
+from pepperlift.policy import build_env, grid_params, load_policy  # noqa: E402
 
 
 def main() -> None:
@@ -30,18 +27,14 @@ def main() -> None:
     parser.add_argument("--cell", required=True, help="a folder name under models/ablation/")
     parser.add_argument("--episodes", type=int, default=100)
     args = parser.parse_args()
-    base = load_params()
-    if args.setting not in base.ablation.settings:
-        raise SystemExit(f"error: setting {args.setting!r} is not in ablation.settings")
-    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-    params = parse_params(apply_overrides(raw, base.ablation.settings[args.setting]))
+    params = load_params(then=lambda base: grid_params(base, args.setting))
     if not (ROOT / "models" / "ablation" / args.cell).is_dir():
         cells = sorted(path.name for path in (ROOT / "models" / "ablation").glob("*") if path.is_dir())
         raise SystemExit(f"error: no ablation cell {args.cell!r} under models/ablation/ (there: {cells}); "
                          "run `dvc repro ablation/dvc.yaml` or `dvc pull` first")
     model, _ = load_policy(ROOT / "models" / "ablation" / args.cell)
-    env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), base.ablation.representation,
-                    ROOT / "models" / "representations" / base.ablation.representation)
+    env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), params.ablation.representation,
+                    ROOT / "models" / "representations" / params.ablation.representation)
     try:
         summary = summarize(evaluate(model, env, 1, params.evaluation.seed, args.episodes))
     finally:

@@ -33,8 +33,7 @@ sys.path.insert(0, str(ROOT / "stages"))
 from common import load_params  # noqa: E402
 from pepperlift.env import EnvSettings, make  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
-from pepperlift.config import with_policy_setting  # noqa: E402
-from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, algorithm_class, train_policy  # noqa: E402
+from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, algorithm_class, grid_params, train_policy  # noqa: E402
 from pepperlift.representations import REPRESENTATIONS, wrap  # noqa: E402
 from pepperlift.timing import timed_ms  # noqa: E402
 
@@ -109,7 +108,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.repeats < 1 or args.runs < 1:
         parser.error(f"--repeats and --runs must be >= 1, got {args.repeats} and {args.runs}")
-    params = with_policy_setting(load_params())  # what the grid trains with (policy.setting)
+    params = load_params(then=grid_params)  # what the grid trains with (policy.setting)
     import torch
 
     torch.set_num_threads(params.policy.torch_threads)

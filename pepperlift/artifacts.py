@@ -1,7 +1,8 @@
 """Model artifacts: a folder of files plus ``manifest.json`` with the sha256 and size of each.
 
-Writers fill a staging folder and hand it to :func:`publish`, which writes the manifest and
-renames the folder into place (nothing half-written is ever visible at the final path).
+Writers fill a staging folder (:func:`pepperlift.io.staged_folder`), call :func:`write_manifest` in it,
+and the folder is renamed into place when they are done (nothing half-written is ever visible at the
+final path).
 Readers go through :func:`verified_file`, which refuses a file whose hash differs from the
 manifest: truncated, modified, or not one of this project's outputs.
 """
@@ -10,10 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 from pepperlift.io import atomic_write_bytes
@@ -31,22 +28,6 @@ def sha256(path: Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
-
-
-@contextmanager
-def staged_folder(out_dir: Path) -> Iterator[Path]:
-    """A temporary sibling of ``out_dir``; on success it replaces ``out_dir``, on error it is removed."""
-    out_dir = Path(out_dir)
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    try:
-        yield staging
-        if out_dir.exists():
-            shutil.rmtree(out_dir)
-        staging.rename(out_dir)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
 
 
 def write_manifest(folder: Path, files: list[str], **extra) -> dict:

@@ -28,9 +28,6 @@ session tests generalisation to an unseen working space.
 from __future__ import annotations
 
 import json
-import math
-import shutil
-import tempfile
 import time
 from collections import Counter
 from collections.abc import Iterator
@@ -40,16 +37,15 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from pepperlift.config import ARM_JOINTS, ARM_LIMITS, Params
+from pepperlift.config import Params
+from pepperlift.dataset import INDEX_NAME, LABELS
 from pepperlift.demo import aim_roll, grab_and_lift
-from pepperlift.io import atomic_write_bytes, png_bytes, write_png
+from pepperlift.io import atomic_write_bytes, png_bytes, staged_folder, write_png
+from pepperlift.joints import ARM_JOINTS, POSE_JOINTS, clip_to_limits
 from pepperlift.scene import GrabLiftScene
 from pepperlift.sheets import SUCCESS_COLOUR, captioned_grid
-from pepperlift.task import TABLE_TOP_Z, WorldState, is_success
+from pepperlift.task import WorldState, is_success
 
-LABELS = {0: "failure", 1: "success"}
-POSE_JOINTS = ("RShoulderPitch", "RElbowRoll", "RShoulderRoll")
-INDEX_NAME = "index.jsonl"
 SHEET_NAME = "contact_sheet.png"
 
 
@@ -75,11 +71,6 @@ def session_offsets(params: Params, session: int) -> dict[str, float]:
     return {joint: float(rng.uniform(-limits[joint], limits[joint])) for joint in POSE_JOINTS}
 
 
-def _clip(joint: str, angle: float) -> float:
-    low, high = ARM_LIMITS[joint]
-    return float(np.clip(angle, low, high))
-
-
 class SessionSampler:
     """Proposes labelled frames for one capture session."""
 
@@ -97,8 +88,7 @@ class SessionSampler:
         """The current frame, labelled by the predicate; for a hold frame, None unless the
         held cube shows at least ``visible_pixels`` pixels (not hidden by the hand or off-image)."""
         state = self.scene.state()
-        camera = self.params.camera
-        image, pixels = self.scene.sim.render_with_mask(self.scene.arm.camera, camera.width, camera.height)
+        image, pixels = self.scene.render_with_mask()
         if kind == "hold":
             held = [c.name for c in state.cubes if c.hand_contacts]
             if not any(pixels[name] >= self.capture.visible_pixels for name in held):
@@ -108,7 +98,7 @@ class SessionSampler:
                       episode)
 
     def _pose(self, joint: str, low: float, high: float, rng: np.random.Generator) -> float:
-        return _clip(joint, rng.uniform(low, high) + self.offsets[joint])
+        return clip_to_limits(joint, rng.uniform(low, high) + self.offsets[joint])
 
     # grasp episodes ------------------------------------------------------------
     def grasp_episode(self, episode: int, rng: np.random.Generator, want_hard: bool) -> Iterator[Sample]:
@@ -143,18 +133,6 @@ class SessionSampler:
                 yield self._sample("drop", episode)
 
     # random episodes --------------------------------------------------------------
-    def _move_cubes(self, rng: np.random.Generator) -> None:
-        """Put every cube at a random spot on the table, or (one in four) on the floor."""
-        sim, table_x, table_y = self.scene.sim, *self.params.scene.table_xy
-        for cube in self.params.scene.cubes:
-            yaw = rng.uniform(-math.pi, math.pi)
-            if rng.random() < 0.25:  # fallen: on the floor beside the table, in front of Pepper
-                sim.set_pose(cube.name, (rng.uniform(0.25, 0.9), rng.uniform(-0.7, -0.45) * rng.choice([-1, 1]),
-                                         0.0201), yaw)
-            else:
-                sim.set_pose(cube.name, (table_x + rng.uniform(-0.26, 0.2), table_y + rng.uniform(-0.36, 0.36),
-                                         TABLE_TOP_Z + 0.0201), yaw)
-
     def _random_angles(self, rng: np.random.Generator) -> list[float]:
         arm = self.params.arm
         hand = float(rng.uniform(*arm.ranges["RHand"]))
@@ -163,9 +141,9 @@ class SessionSampler:
             cube = self.params.scene.cubes[int(rng.integers(len(self.params.scene.cubes)))]
             nominal = next(c for c in self.params.scene.cubes if c.name == demo.cube)
             roll = aim_roll(demo, cube.xy[1] - nominal.xy[1]) + rng.normal(0.0, 0.12)
-            return [_clip("RShoulderPitch", demo.grasp_pitch - abs(rng.normal(0.0, 0.1))),
-                    _clip("RElbowRoll", demo.elbow_roll + abs(rng.normal(0.0, 0.15))), hand,
-                    _clip("RShoulderRoll", roll)]
+            return [clip_to_limits("RShoulderPitch", demo.grasp_pitch - abs(rng.normal(0.0, 0.1))),
+                    clip_to_limits("RElbowRoll", demo.elbow_roll + abs(rng.normal(0.0, 0.15))), hand,
+                    clip_to_limits("RShoulderRoll", roll)]
         return [self._pose(j, *arm.ranges[j], rng) if j != "RHand" else hand for j in ARM_JOINTS]
 
     def rollout_episode(self, episode: int, rng: np.random.Generator) -> Iterator[Sample]:
@@ -184,14 +162,13 @@ class SessionSampler:
             return
         kind = "random_arm"
         if rng.random() < self.capture.moved_cube_fraction:
-            self._move_cubes(rng)
+            self.scene.scatter_cubes(rng)
             kind = "cube_moved"
         obstacles = ["table"] + [cube.name for cube in self.params.scene.cubes]
         for _ in range(self.capture.random_frames_per_episode):
             for _attempt in range(50):
                 self.scene.arm.teleport(self._random_angles(rng))
-                self.scene.sim.detect_collisions()
-                overlap = max(self.scene.sim.deepest_penetration("pepper", name) for name in obstacles)
+                overlap = self.scene.hand_overlap(obstacles)
                 if overlap <= self.capture.max_penetration:
                     break
             else:
@@ -200,60 +177,53 @@ class SessionSampler:
 
 
 def capture_session(params: Params, session: int, out_dir: Path) -> dict:
-    """Fill ``out_dir`` (which must not exist) with one session; return its summary.
+    """Fill ``out_dir`` with one session; return its summary.
 
     The session is written to a temporary sibling folder and renamed into place when
     complete, so an interrupted capture never leaves a partial session at ``out_dir``.
     """
     capture = params.capture
     need = {1: capture.success_per_session, 0: capture.failure_per_session}
-    out_dir = Path(out_dir)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     start = time.perf_counter()
     records, kinds, thumbs = [], Counter(), {0: [], 1: []}
-    sampler = SessionSampler(params, session)
-    try:
-        for label in LABELS.values():
-            (staging / label).mkdir()
-        for episode in range(capture.max_episodes):
-            if not any(need.values()):
-                break
-            rng = np.random.default_rng([params.seed, session, episode])
-            if need[1]:
-                proposals = sampler.grasp_episode(episode, rng, want_hard=need[0] > 0)
-            else:
-                proposals = sampler.random_episode(episode, rng)
-            for sample in proposals:
-                if sample.label != sample.intended or need[sample.label] == 0:
-                    continue  # re-sample: ground truth disagrees, or this class is full
-                need[sample.label] -= 1
-                name = f"{LABELS[sample.label]}/{len(records):05d}.png"
-                atomic_write_bytes(staging / name, png_bytes(sample.image))
-                records.append({
-                    "file": name, "label": sample.label, "kind": sample.kind, "session": session,
-                    "episode": sample.episode, "seed": [params.seed, session, sample.episode],
-                    "joint_angles": dict(zip(ARM_JOINTS, sample.angles)),
-                    "cubes": {c.name: list(c.position) for c in sample.state.cubes},
-                    "state": sample.state.to_dict(),
-                })
-                kinds[sample.kind] += 1
-                thumbs[sample.label].append((thumbnail(sample.image), f"{LABELS[sample.label]} {sample.kind}"))
-        if any(need.values()):
-            raise CaptureError(
-                f"session {session}: still {need[1]} success and {need[0]} failure images short after "
-                f"capture.max_episodes={capture.max_episodes} episodes")
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    finally:
-        sampler.close()
-    index = "".join(json.dumps(record, sort_keys=True) + "\n" for record in records)
-    atomic_write_bytes(staging / INDEX_NAME, index.encode())
-    write_png(staging / SHEET_NAME, contact_sheet(_spread(thumbs[1], capture.sheet_samples // 2)
-                                                  + _spread(thumbs[0], capture.sheet_samples - capture.sheet_samples // 2)))
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    staging.rename(out_dir)
+    with staged_folder(out_dir) as staging:
+        sampler = SessionSampler(params, session)
+        try:
+            for label in LABELS.values():
+                (staging / label).mkdir()
+            for episode in range(capture.max_episodes):
+                if not any(need.values()):
+                    break
+                rng = np.random.default_rng([params.seed, session, episode])
+                if need[1]:
+                    proposals = sampler.grasp_episode(episode, rng, want_hard=need[0] > 0)
+                else:
+                    proposals = sampler.random_episode(episode, rng)
+                for sample in proposals:
+                    if sample.label != sample.intended or need[sample.label] == 0:
+                        continue  # re-sample: ground truth disagrees, or this class is full
+                    need[sample.label] -= 1
+                    name = f"{LABELS[sample.label]}/{len(records):05d}.png"
+                    atomic_write_bytes(staging / name, png_bytes(sample.image))
+                    records.append({
+                        "file": name, "label": sample.label, "kind": sample.kind, "session": session,
+                        "episode": sample.episode, "seed": [params.seed, session, sample.episode],
+                        "joint_angles": dict(zip(ARM_JOINTS, sample.angles)),
+                        "cubes": {c.name: list(c.position) for c in sample.state.cubes},
+                        "state": sample.state.to_dict(),
+                    })
+                    kinds[sample.kind] += 1
+                    thumbs[sample.label].append((thumbnail(sample.image), f"{LABELS[sample.label]} {sample.kind}"))
+            if any(need.values()):
+                raise CaptureError(
+                    f"session {session}: still {need[1]} success and {need[0]} failure images short after "
+                    f"capture.max_episodes={capture.max_episodes} episodes")
+        finally:
+            sampler.close()
+        index = "".join(json.dumps(record, sort_keys=True) + "\n" for record in records)
+        atomic_write_bytes(staging / INDEX_NAME, index.encode())
+        write_png(staging / SHEET_NAME, contact_sheet(_spread(thumbs[1], capture.sheet_samples // 2)
+                                                      + _spread(thumbs[0], capture.sheet_samples - capture.sheet_samples // 2)))
     return {
         "session": session, "success": capture.success_per_session, "failure": capture.failure_per_session,
         "kinds": dict(sorted(kinds.items())), "offsets": session_offsets(params, session),
@@ -278,9 +248,3 @@ def contact_sheet(items: list[tuple[np.ndarray, str]], columns: int = 8) -> Imag
     tiles = [(image, label, SUCCESS_COLOUR if label.startswith("success") else (70, 70, 70))
              for image, label in items]
     return captioned_grid(tiles, columns, caption_height=14, text_offset=(3, 1))
-
-
-def read_index(session_dir: Path) -> list[dict]:
-    """The records of a captured session's index."""
-    with open(Path(session_dir) / INDEX_NAME) as handle:
-        return [json.loads(line) for line in handle]

@@ -1,8 +1,8 @@
 """The reward classifier: TensorFlow's image-classification tutorial CNN, trained on captured sessions.
 
-Images are checked (present, complete, right size) before anything is trained, resized
-once with :func:`preprocess` (also used by the environment at inference time), and fed
-through a seeded ``tf.data`` pipeline. The network outputs two logits; the reward is the
+Images are checked (present, complete, right size) and resized once by
+:func:`pepperlift.dataset.load_split` (whose ``preprocess`` the environment also uses at inference
+time), then fed through a seeded ``tf.data`` pipeline. The network outputs two logits; the reward is the
 softmax probability of class 1 (success).
 """
 
@@ -10,69 +10,20 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
-from pathlib import Path
 
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+import numpy as np
 
-import numpy as np  # noqa: E402
-from PIL import Image  # noqa: E402
-
-from pepperlift.capture import read_index  # noqa: E402
+from pepperlift.dataset import Split
 
 
-class DatasetError(ValueError):
-    """Captured images are missing, truncated or of the wrong size; the message lists them."""
-
-
-@dataclass(frozen=True)
-class Split:
-    images: np.ndarray  # uint8 (n, height, width, 3), already preprocessed
-    labels: np.ndarray  # int64 (n,)
-    files: tuple[str, ...]
-
-
-def preprocess(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Resize an RGB uint8 frame to ``size`` = (width, height) with PIL's bilinear filter."""
-    if image.shape[1] == size[0] and image.shape[0] == size[1]:
-        return image
-    return np.asarray(Image.fromarray(image).resize(size, Image.Resampling.BILINEAR))
-
-
-def load_split(capture_dir: Path, sessions, source_size: tuple[int, int], size: tuple[int, int]) -> Split:
-    """Load and check every image of ``sessions``; raise DatasetError listing all bad files."""
-    images, labels, files, bad = [], [], [], []
-    for session in sessions:
-        folder = Path(capture_dir) / f"session_{session:02d}"
-        try:
-            records = read_index(folder)
-        except (OSError, ValueError) as error:
-            raise DatasetError(f"cannot read the index of {folder}: {error}") from None
-        for record in records:
-            path = folder / record["file"]
-            try:
-                with Image.open(path) as handle:
-                    handle.load()  # decodes fully: a truncated PNG fails here
-                    if handle.size != source_size or handle.mode != "RGB":
-                        raise ValueError(f"is {handle.size[0]}x{handle.size[1]} {handle.mode}, "
-                                         f"expected {source_size[0]}x{source_size[1]} RGB")
-                    pixels = np.asarray(handle)
-            except (OSError, ValueError, SyntaxError) as error:
-                bad.append(f"{path}: {error}")
-                continue
-            images.append(preprocess(pixels, size))
-            labels.append(int(record["label"]))
-            files.append(str(path))
-    if bad:
-        listing = "\n  ".join(bad[:50]) + (f"\n  ... and {len(bad) - 50} more" if len(bad) > 50 else "")
-        raise DatasetError(f"{len(bad)} bad image(s):\n  {listing}")
-    if not images:
-        raise DatasetError(f"no images in sessions {list(sessions)} of {capture_dir}")
-    return Split(np.stack(images), np.asarray(labels, dtype=np.int64), tuple(files))
+def _quiet_tensorflow() -> None:
+    """Keep TensorFlow's C++ start-up logging to warnings (set before its first import)."""
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
 
 def build_model(size: tuple[int, int]):
     """The tutorial CNN: Rescaling -> 3 x (Conv 3x3 same ReLU + MaxPool) -> Dense 128 -> 2 logits."""
+    _quiet_tensorflow()
     import keras
     from keras import layers
 
@@ -94,6 +45,7 @@ def build_model(size: tuple[int, int]):
 
 def seed_everything(seed: int) -> None:
     """Seed Python, NumPy and TensorFlow, and make TF ops deterministic."""
+    _quiet_tensorflow()
     import keras
     import tensorflow as tf
 
@@ -103,6 +55,7 @@ def seed_everything(seed: int) -> None:
 
 def dataset(split: Split, batch_size: int, shuffle: bool, seed: int):
     """A tf.data pipeline over a split (shuffled with a fixed seed, reshuffled each epoch)."""
+    _quiet_tensorflow()
     import tensorflow as tf
 
     data = tf.data.Dataset.from_tensor_slices((split.images, split.labels))
@@ -146,6 +99,7 @@ def predict_logits(model, images: np.ndarray, batch_size: int = 256) -> np.ndarr
 def train(train_split: Split, val_split: Split, size, epochs: int, batch_size: int, learning_rate: float,
           seed: int, live=None):
     """Train one configuration; log per-epoch loss/accuracy to a dvclive ``live`` if given."""
+    _quiet_tensorflow()
     import keras
 
     seed_everything(seed)

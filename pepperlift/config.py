@@ -15,6 +15,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from pepperlift.joints import ARM_JOINTS, ARM_LIMITS, POSE_JOINTS
+
 PROFILES = ("smoke", "default", "paper")
 
 
@@ -72,14 +74,8 @@ class CameraConfig(_Strict):
     height: int = Field(ge=12, le=960)
 
 
-#: The four controlled right-arm joints, in action order, with qiBullet 1.4.6's URDF limits.
-ARM_JOINTS = ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")
-ARM_LIMITS = {
-    "RShoulderPitch": (-2.08567, 2.08567),
-    "RElbowRoll": (0.00872665, 1.56207),
-    "RHand": (0.02, 0.98),
-    "RShoulderRoll": (-1.56207, -0.00872665),
-}
+_JOINT = Literal[ARM_JOINTS]
+_POSE_JOINT = Literal[POSE_JOINTS]
 
 
 class ArmConfig(_Strict):
@@ -89,8 +85,8 @@ class ArmConfig(_Strict):
     range must lie within the joint's limits (RHand: hand opening, 0.02 closed).
     """
 
-    ranges: dict[Literal["RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll"], tuple[float, float]]
-    home: dict[Literal["RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll"], float]
+    ranges: dict[_JOINT, tuple[float, float]]
+    home: dict[_JOINT, float]
 
     joint_speed: float = Field(gt=0.0, le=10.0, description="constant speed of the three arm joints (rad/s)")
     hand_speed: float = Field(gt=0.0, le=13.0, description="constant speed of RHand's finger joints (rad/s)")
@@ -120,6 +116,11 @@ class ArmConfig(_Strict):
             if not lim_low <= angle <= lim_high:
                 raise ValueError(f"home.{joint}: {angle} is outside the joint limits [{lim_low}, {lim_high}]")
         return self
+
+    def bounds(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The angles that commands -1 and +1 map to, in ``ARM_JOINTS`` order."""
+        return (tuple(self.ranges[joint][0] for joint in ARM_JOINTS),
+                tuple(self.ranges[joint][1] for joint in ARM_JOINTS))
 
     def steps_per_action(self, physics_hz: int) -> int:
         return max(1, round(self.action_duration * physics_hz))
@@ -153,9 +154,6 @@ class DemoConfig(_Strict):
     trials: int = Field(ge=1, le=1000, description="seeded repeats measuring the script's success rate")
 
 
-_POSE_JOINT = Literal["RShoulderPitch", "RElbowRoll", "RShoulderRoll"]
-
-
 class CaptureConfig(_Strict):
     """The labelled dataset: sessions of success / non-success mouth-camera images.
 
@@ -185,7 +183,7 @@ class CaptureConfig(_Strict):
 
     @model_validator(mode="after")
     def _ranges(self) -> CaptureConfig:
-        joints = {"RShoulderPitch", "RElbowRoll", "RShoulderRoll"}
+        joints = set(POSE_JOINTS)
         for field in ("session_offset", "hold_ranges"):
             if set(getattr(self, field)) != joints:
                 raise ValueError(f"{field}: needs exactly the joints {sorted(joints)}")
@@ -367,16 +365,8 @@ class PolicyConfig(_Strict):
 
     @model_validator(mode="after")
     def _names(self) -> PolicyConfig:
-        from pepperlift.policy import ALGORITHMS
-        from pepperlift.representations import REPRESENTATIONS
-
-        for name in self.algorithms:
-            if name not in ALGORITHMS:
-                raise ValueError(f"algorithms: unknown algorithm {name!r}; choose from {sorted(ALGORITHMS)}")
-        for name in self.representations:
-            if name not in REPRESENTATIONS:
-                raise ValueError(f"representations: unknown representation {name!r}; "
-                                 f"choose from {sorted(REPRESENTATIONS)}")
+        # Algorithm and representation names are checked against their registries by the stages that use
+        # them (pepperlift.policy.grid_params): this module is schema only and imports no registry.
         for field in ("algorithms", "representations", "seeds"):
             values = getattr(self, field)
             if len(set(values)) != len(values):
@@ -389,10 +379,6 @@ class PolicyConfig(_Strict):
         stray = [name for name in extra.representations if name not in self.representations]
         if stray:
             raise ValueError(f"extra_seeds: representations {stray} are not in policy.representations")
-        for name in self.demonstrations.per_representation:
-            if name not in REPRESENTATIONS:
-                raise ValueError(f"demonstrations: per_representation: unknown representation {name!r}; "
-                                 f"choose from {sorted(REPRESENTATIONS)}")
         missing = [name for name in self.representations if name not in self.timesteps]
         if missing:
             raise ValueError(f"timesteps: no budget for {missing}")
@@ -538,15 +524,15 @@ def _describe(error: ValidationError, source: str) -> str:
     return "\n".join(lines)
 
 
-def with_policy_setting(params: Params) -> Params:
-    """``params`` with ``ablation.settings[policy.setting]`` merged in: what every cell of the policy grid
-    trains and is tested with (the settings are validated here, where they are used)."""
-    name = params.policy.setting
+def with_setting(params: Params, name: str) -> Params:
+    """``params`` with the lever setting ``ablation.settings[name]`` merged over them (validated again)."""
+    if name not in params.ablation.settings:
+        raise ConfigError(f"ablation.settings: no setting {name!r}; choose one of {sorted(params.ablation.settings)}")
     overrides = params.ablation.settings[name]
     if not overrides:
         return params
     return parse_params(apply_overrides(params.model_dump(mode="json"), overrides),
-                        source=f"params.yaml + ablation.settings.{name} (policy.setting)")
+                        source=f"params.yaml + ablation.settings.{name}")
 
 
 def parse_params(raw: Any, source: str = "params.yaml") -> Params:

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image
 
-from pepperlift.config import ARM_LIMITS, DemoConfig
+from pepperlift.config import DemoConfig
+from pepperlift.joints import clip_to_limits
 from pepperlift.scene import GrabLiftScene
 from pepperlift.sheets import SUCCESS_COLOUR, captioned_grid
 from pepperlift.task import WorldState, is_success
@@ -30,7 +31,7 @@ SHOULDER_TO_CUBE_RADIUS = 0.375
 def aim_roll(demo: DemoConfig, cube_dy: float, miss: bool = False) -> float:
     """Shoulder roll (rad) that brings the open hand over a cube displaced sideways by ``cube_dy``."""
     roll = demo.shoulder_roll + cube_dy / SHOULDER_TO_CUBE_RADIUS + (demo.miss_roll_offset if miss else 0.0)
-    return float(np.clip(roll, ARM_LIMITS["RShoulderRoll"][0], ARM_LIMITS["RShoulderRoll"][1]))
+    return clip_to_limits("RShoulderRoll", roll)
 
 
 def demo_phases(demo: DemoConfig, cube_dy: float = 0.0, miss: bool = False) -> list[tuple[str, list[float]]]:

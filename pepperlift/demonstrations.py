@@ -43,14 +43,11 @@ def grasp_angles(demo) -> list[list[float]]:
 
 def grasp_cycle(demo, arm) -> list[list[float]]:
     """The grasp as normalised actions in ``arm.action_mode`` (``reach`` or ``delta``); ``arm`` is an ArmConfig."""
-    from pepperlift.config import ARM_JOINTS
-
     if arm.action_mode == "delta":
         return [list(map(float, c)) for c in DELTA_GRASP]
     if arm.action_mode != "reach":
         raise ValueError(f"demonstrations need arm.action_mode reach or delta, got {arm.action_mode!r}")
-    low = np.array([arm.ranges[joint][0] for joint in ARM_JOINTS])
-    high = np.array([arm.ranges[joint][1] for joint in ARM_JOINTS])
+    low, high = map(np.array, arm.bounds())
     return [[round(float(x), 6) for x in 2.0 * (np.asarray(angles) - low) / (high - low) - 1.0]
             for angles in grasp_angles(demo)]
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pepperlift.artifacts import ArtifactError, onnx_session, read_manifest, verified_file
-from pepperlift.classifier import preprocess
+from pepperlift.dataset import preprocess
 
 ENCODER_FILE = "encoder.onnx"
 IMAGENET_MEAN = (0.485, 0.456, 0.406)

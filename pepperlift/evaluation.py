@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pepperlift.io import csv_bytes
+
 
 @dataclass
 class Episode:
@@ -97,21 +99,35 @@ def summarize(episodes: list[Episode]) -> dict:
     """The per-policy figures (see the module docstring); all finite."""
     if not episodes:
         raise ValueError("no episodes to summarise")
-    predicted = np.array([e.ended_on_success for e in episodes])
-    gt = np.array([e.gt_success for e in episodes])
-    low, high = wilson_interval(int(gt.sum()), len(episodes))
+    predicted = [e.ended_on_success for e in episodes]
+    gt = [e.gt_success for e in episodes]
+    rates = success_rates(predicted, gt)
+    low, high = wilson_interval(sum(gt), len(episodes))
     return {
         "episodes": len(episodes),
         "timesteps": int(sum(e.length for e in episodes)),
-        "avg_reward": round(float(np.mean([sum(e.predicted) for e in episodes])), 6),
-        "avg_env_reward": round(float(np.mean([sum(e.rewards) for e in episodes])), 6),
-        "avg_task_success_pct": round(float(100 * np.mean([e.predicted[-1] for e in episodes])), 6),
-        "predicted_success_rate": round(float(predicted.mean()), 6),
-        "gt_success_rate": round(float(gt.mean()), 6),
+        "avg_reward": mean([sum(e.predicted) for e in episodes]),
+        "avg_env_reward": mean([sum(e.rewards) for e in episodes]),
+        "avg_task_success_pct": mean([e.predicted[-1] for e in episodes], scale=100),
+        "predicted_success_rate": rates["predicted_success_rate"],
+        "gt_success_rate": rates["gt_success_rate"],
         "gt_success_ci95": [round(low, 6), round(high, 6)],
-        "disagreement_rate": round(float((predicted != gt).mean()), 6),
-        "mean_episode_length": round(float(np.mean([e.length for e in episodes])), 3),
+        "disagreement_rate": rates["disagreement_rate"],
+        "mean_episode_length": mean([e.length for e in episodes], digits=3),
     }
+
+
+def mean(values, digits: int = 6, scale: float = 1) -> float:
+    """``scale`` x the mean of ``values``, rounded; 0.0 for no values (a budget too short to end an episode)."""
+    return round(float(scale * np.mean(values)), digits) if len(values) else 0.0
+
+
+def success_rates(predicted, gt) -> dict[str, float]:
+    """Per-episode success flags -> the fractions of episodes the reward model ended, that ground truth
+    saw lifted, and where the two disagree (the statistics of training and of testing alike)."""
+    predicted, gt = np.asarray(predicted, dtype=bool), np.asarray(gt, dtype=bool)
+    return {"predicted_success_rate": mean(predicted), "gt_success_rate": mean(gt),
+            "disagreement_rate": mean(predicted != gt)}
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -125,8 +141,7 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 
 
 def episodes_csv(episodes: list[Episode]) -> bytes:
-    rows = ["episode,seed,reward,final_predicted,length,predicted_success,gt_success"] + [
-        f"{i},{e.seed},{sum(e.predicted):.6f},{e.predicted[-1]:.6f},{e.length},{int(e.ended_on_success)},"
-        f"{int(e.gt_success)}"
-        for i, e in enumerate(episodes)]
-    return ("\n".join(rows) + "\n").encode()
+    """One row per test episode (``reports/eval/<cell>.csv``)."""
+    return csv_bytes(["episode", "seed", "reward", "final_predicted", "length", "predicted_success", "gt_success"],
+                     [[i, e.seed, f"{sum(e.predicted):.6f}", f"{e.predicted[-1]:.6f}", e.length,
+                       int(e.ended_on_success), int(e.gt_success)] for i, e in enumerate(episodes)])

@@ -1,20 +1,34 @@
-"""Atomic file output: write to a temporary sibling, then rename, so no half-written file is left."""
+"""Atomic file output: write to a temporary sibling, then rename, so no half-written file is left.
+
+The one implementation of each output mechanism: single files (:func:`atomic_write_bytes` and the
+JSON / PNG / CSV writers on it) and whole folders (:func:`staged_folder`). A leaf module: it imports
+nothing of this package.
+"""
 
 from __future__ import annotations
 
+import csv
+import functools
 import io
 import json
 import math
 import os
+import shutil
 import tempfile
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
+@functools.cache
+def _umask() -> int:
+    """The process umask (read once, on the first write: reading it means setting it and back)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
@@ -24,7 +38,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; give the file ordinary permissions
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the file ordinary permissions
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -60,3 +74,29 @@ def png_bytes(image: np.ndarray | Image.Image) -> bytes:
 
 def write_png(path: str | Path, image: np.ndarray | Image.Image) -> Path:
     return atomic_write_bytes(path, png_bytes(image))
+
+
+def csv_bytes(header: Sequence[str], rows: Iterable[Sequence]) -> bytes:
+    """CSV text (``\\n`` line ends, minimal quoting) of ``header`` and ``rows``; format numbers before."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(header)
+    writer.writerows(rows)
+    return buffer.getvalue().encode()
+
+
+@contextmanager
+def staged_folder(out_dir: str | Path, prefix: str | None = None) -> Iterator[Path]:
+    """A temporary sibling of ``out_dir`` (named ``prefix`` + random, default ``.<name>.``); on success it
+    replaces ``out_dir``, on error (also Ctrl-C) it is removed and ``out_dir`` is left as it was."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=prefix or f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        yield staging
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        staging.rename(out_dir)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise

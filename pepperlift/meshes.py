@@ -20,9 +20,10 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 import zipfile
 from pathlib import Path
+
+from pepperlift.io import staged_folder
 
 ACCEPT_ENV = "QIBULLET_ACCEPT_LICENSE"
 INTERPRETER_ENV = "QIBULLET_INSTALLER_PYTHON"
@@ -173,10 +174,8 @@ def install(accept_license: bool) -> Path:
     installers = qibullet_dir() / "robot_data" / "installers"
     if not (installers / f"meshes_installer_3{minor}.pyc").is_file():
         raise MeshesError(f"qibullet lacks {installers}/meshes_installer_3{minor}.pyc")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".install-", dir=target.parent))
-    staging.chmod(0o755)
-    try:
+    with staged_folder(target, prefix=".install-") as staging:
+        staging.chmod(0o755)
         result = subprocess.run(
             [interpreter, "-c", _RUN_INSTALLER.format(minor=minor), str(installers), str(staging)],
             capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=600,
@@ -191,11 +190,6 @@ def install(accept_license: bool) -> Path:
         missing = missing_files(staging)
         if missing:
             raise MeshesError(f"installer finished but {len(missing)} files are missing: {missing[:5]}")
-        if target.exists():
-            shutil.rmtree(target)
-        staging.rename(target)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
     print(f"qiBullet meshes installed in {target} with {interpreter} (EULA accepted: {license_path()})")
     return target
 

@@ -8,7 +8,7 @@ command of the episode so far, otherwise uniform. Every frame the round-1 model 
 ``min_probability`` is kept, labelled by the simulator's ground truth (as VICE adds its online
 negatives); the classifier is then retrained with these frames added to its training sessions.
 Frames go to a capture-like folder (``session_XX/{failure,success}/*.png`` + ``index.jsonl``), so
-:func:`pepperlift.classifier.load_split` reads them like a capture session.
+:func:`pepperlift.dataset.load_split` reads them like a capture session.
 """
 
 from __future__ import annotations
@@ -20,10 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pepperlift.capture import INDEX_NAME, LABELS
-from pepperlift.classifier import predict_logits, preprocess, success_probability
-from pepperlift.config import ARM_JOINTS, MiningConfig, Params
+from pepperlift.classifier import predict_logits, success_probability
+from pepperlift.config import MiningConfig, Params
+from pepperlift.dataset import INDEX_NAME, LABELS, preprocess
 from pepperlift.io import atomic_write_bytes, png_bytes
+from pepperlift.joints import ARM_JOINTS
 from pepperlift.reward import load_keras
 from pepperlift.scene import GrabLiftScene
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pepperlift.artifacts import read_manifest, staged_folder, verified_file, write_manifest
-from pepperlift.classifier import preprocess
+from pepperlift.artifacts import read_manifest, verified_file
+from pepperlift.dataset import preprocess
 
 PCA_FILE = "pca.npz"
 
@@ -54,13 +54,3 @@ class PCAProjection:
     def __call__(self, frame: np.ndarray) -> np.ndarray:
         image = preprocess(frame, self.size)
         return ((_flatten(image[None])[0] - self.mean) @ self.components.T).astype(np.float32)
-
-
-def export_pca(images: np.ndarray, components: int, size: tuple[int, int], seed: int, out_dir: Path,
-               **extra) -> Path:
-    """Fit on ``images`` and publish ``out_dir`` atomically with a manifest."""
-    fit = fit_pca(images, components, seed)
-    with staged_folder(out_dir) as staging:
-        info = save_pca(fit, size, staging)
-        write_manifest(staging, [PCA_FILE], pca=info, **extra)
-    return Path(out_dir)

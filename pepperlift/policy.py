@@ -24,8 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pepperlift.artifacts import ArtifactError, read_manifest, staged_folder, verified_file, write_manifest
+from pepperlift.artifacts import ArtifactError, read_manifest, verified_file, write_manifest
+from pepperlift.config import ConfigError, Params, with_setting
+from pepperlift.io import csv_bytes, staged_folder
 from pepperlift.demonstrations import with_behaviour_cloning
+from pepperlift.evaluation import mean, success_rates
 
 #: Algorithm name -> Stable-Baselines3 class name (resolved lazily; SB3 imports torch). SAC is an extra
 #: row (it explores by its entropy term); the paper's Table 1 has DDPG and TD3.
@@ -110,6 +113,48 @@ class TrainSpec:
         return notes
 
 
+def check_names(params: Params, source: str = "params.yaml") -> None:
+    """Raise ConfigError naming each algorithm or representation of ``params`` that no registry knows."""
+    from pepperlift.representations import get as get_representation
+
+    problems = [f"{source}: policy.algorithms: unknown algorithm {name!r}; choose from {sorted(ALGORITHMS)}"
+                for name in params.policy.algorithms if name not in ALGORITHMS]
+    named = [("policy.representations", name) for name in params.policy.representations]
+    named += [("policy.demonstrations: per_representation", name)
+              for name in params.policy.demonstrations.per_representation]
+    named.append(("ablation.representation", params.ablation.representation))
+    for key, name in named:
+        try:
+            get_representation(name)
+        except ValueError as error:
+            problems.append(f"{source}: {key}: {error}")
+    if problems:
+        raise ConfigError("\n".join(problems))
+
+
+def grid_params(params: Params, setting: str | None = None) -> Params:
+    """``params`` as a policy trains with them: the lever setting ``ablation.settings[setting]`` (default
+    ``policy.setting``) merged in, every algorithm and representation name checked."""
+    check_names(params)
+    merged = with_setting(params, params.policy.setting if setting is None else setting)
+    check_names(merged, source=f"params.yaml + ablation.settings.{setting or params.policy.setting}")
+    return merged
+
+
+def grid_cell(params: Params, algorithm: str, representation: str, seed: int) -> TrainSpec:
+    """The TrainSpec of one cell of the grid; ConfigError if the grid (``policy.cells()``) has no such cell."""
+    cfg = params.policy
+    for value, allowed, key in ((algorithm, cfg.algorithms, "algorithms"),
+                                (representation, cfg.representations, "representations")):
+        if value not in allowed:
+            raise ConfigError(f"{value!r} is not in policy.{key} {list(allowed)}")
+    seeds = [s for algo, rep, s in cfg.cells() if (algo, rep) == (algorithm, representation)]
+    if seed not in seeds:
+        raise ConfigError(f"seed {seed} is not one of {representation}'s seeds {seeds} (policy.seeds, "
+                          "policy.extra_seeds)")
+    return TrainSpec.from_params(params, algorithm, representation, seed)
+
+
 def buffer_size(observation_space, cap_gb: float, requested: int = SB3_DEFAULT_BUFFER) -> int:
     """Transitions that fit in ``cap_gb`` (observation and next observation stored per transition)."""
     per_transition = 2 * int(np.prod(observation_space.shape)) * observation_space.dtype.itemsize + 64
@@ -174,10 +219,9 @@ class EpisodeLog:
 
     def csv(self) -> bytes:
         """The finished episodes, one CSV row each (``episodes.csv`` beside a saved policy)."""
-        rows = ["episode,timesteps,reward,length,predicted_success,gt_success"] + [
-            f"{e['episode']},{e['timesteps']},{e['reward']:.6f},{e['length']},{int(e['predicted_success'])},"
-            f"{int(e['gt_success'])}" for e in self.episodes]
-        return ("\n".join(rows) + "\n").encode()
+        return csv_bytes(["episode", "timesteps", "reward", "length", "predicted_success", "gt_success"],
+                         [[e["episode"], e["timesteps"], f"{e['reward']:.6f}", e["length"], int(e["predicted_success"]),
+                           int(e["gt_success"])] for e in self.episodes])
 
 
 def _callback(log: EpisodeLog, live, progress: Callable[[int, int], None] | None, offset: int = 0):
@@ -242,6 +286,7 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
     finally:
         env.close()
     episodes = log.episodes
+    rates = success_rates([e["predicted_success"] for e in episodes], [e["gt_success"] for e in episodes])
     summary = {
         "cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation, "seed": spec.seed,
         "timesteps": int(model.num_timesteps) + offset, "train_seconds": round(seconds, 1),
@@ -252,10 +297,9 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "gradient_updates": int(model._n_updates),
         "hyperparameters": {k: v for k, v in kwargs.items()},
         "paper_protocol": not spec.deviations(), "deviations": spec.deviations(),
-        "mean_episode_reward": _mean([e["reward"] for e in episodes]),
-        "predicted_success_rate": _mean([float(e["predicted_success"]) for e in episodes]),
-        "gt_success_rate": _mean([float(e["gt_success"]) for e in episodes]),
-        "mean_episode_length": _mean([e["length"] for e in episodes]),
+        "mean_episode_reward": mean([e["reward"] for e in episodes]),
+        **{key: rates[key] for key in ("predicted_success_rate", "gt_success_rate")},
+        "mean_episode_length": mean([e["length"] for e in episodes]),
         "first_gt_success_step": first_gt_success(episodes),
         "demonstrations": demonstrated,
     }
@@ -298,10 +342,6 @@ def _sb3_arguments(hyperparameters: dict, action_space) -> dict:
     if sigma is not None:
         arguments["action_noise"] = OrnsteinUhlenbeckActionNoise(np.zeros(dims), np.full(dims, float(sigma)))
     return arguments
-
-
-def _mean(values) -> float:
-    return round(float(np.mean(values)), 6) if len(values) else 0.0
 
 
 def save_policy(model, out_dir: Path, spec: TrainSpec, extra_files: dict[str, bytes] | None = None) -> Path:

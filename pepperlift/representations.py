@@ -124,7 +124,7 @@ def _wrap_embeddings(env: gym.Env, resource: Path) -> gym.Env:
 
 
 def _prepare_pca(staging: Path, inputs: PrepareInputs, components: int) -> dict:
-    from pepperlift.classifier import load_split
+    from pepperlift.dataset import load_split
     from pepperlift.pca import PCA_FILE, fit_pca, save_pca
 
     size = (inputs.pca.width, inputs.pca.height)
@@ -190,7 +190,8 @@ def get(name: str) -> Representation:
 
 def prepare(name: str, inputs: PrepareInputs, out_dir: Path) -> dict:
     """Build ``out_dir`` (resource files + manifest) for one representation, atomically."""
-    from pepperlift.artifacts import staged_folder, write_manifest
+    from pepperlift.artifacts import write_manifest
+    from pepperlift.io import staged_folder
 
     representation = get(name)
     with staged_folder(out_dir) as staging:

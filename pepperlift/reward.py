@@ -16,8 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pepperlift.artifacts import MANIFEST, ArtifactError, onnx_session, read_manifest, staged_folder, verified_file, write_manifest
-from pepperlift.classifier import preprocess, success_probability
+from pepperlift.artifacts import MANIFEST, ArtifactError, onnx_session, read_manifest, verified_file, write_manifest
+from pepperlift.classifier import success_probability
+from pepperlift.dataset import preprocess
+from pepperlift.io import staged_folder
 
 KERAS_FILE = "reward.keras"
 ONNX_FILE = "reward.onnx"
@@ -204,3 +206,42 @@ def tempered_probability(logits: np.ndarray, temperature: float = 1.0) -> np.nda
         raise ValueError(f"temperature must be > 0, got {temperature!r}")
     logits = np.asarray(logits, dtype=np.float64)
     return success_probability(logits if temperature == 1.0 else logits / temperature)
+
+
+#: What the exported reward model is held to (reported in metrics/reward_model.json).
+TARGET_TEST_ACCURACY = 0.98
+TARGET_P50_MS = 1.0
+#: ONNX Runtime and Keras must agree on every test image's probability to within this.
+MAX_RUNTIME_DIFF = 1e-5
+
+
+def runtime_difference(model, exported: RewardModel, images: np.ndarray,
+                       batch_size: int = 256) -> tuple[float, np.ndarray]:
+    """Largest |Keras - exported| success probability over ``images``, and the exported model's
+    probabilities; RewardModelError above MAX_RUNTIME_DIFF."""
+    from pepperlift.classifier import predict_logits
+
+    keras_p = success_probability(predict_logits(model, images))
+    exported_p = np.concatenate([success_probability(exported.logits(images[i:i + batch_size]))
+                                 for i in range(0, len(images), batch_size)])
+    difference = float(np.abs(keras_p - exported_p).max())
+    if difference > MAX_RUNTIME_DIFF:
+        raise RewardModelError(f"ONNX and Keras disagree by {difference:.2e} (> {MAX_RUNTIME_DIFF})")
+    return difference, exported_p
+
+
+def latency_ms(model, folder: Path, image: np.ndarray, threads: int, repeats: int) -> dict[str, dict]:
+    """Batch-1 latency of the Keras model (eager and tf.function) and of the exported ONNX model."""
+    import tensorflow as tf
+
+    from pepperlift.timing import timed_ms
+
+    one = image[None].astype(np.float32)
+    compiled = tf.function(lambda x: model(x, training=False))
+    onnx_model, single_thread = RewardModel(folder, "onnx", threads), RewardModel(folder, "onnx", 1)
+    return {
+        "keras_call": timed_ms(lambda: model(one, training=False), max(10, repeats // 10)),
+        "keras_tf_function": timed_ms(lambda: compiled(one), repeats),
+        f"onnx_fp32_{threads}_threads": timed_ms(lambda: onnx_model.logits(one), repeats),
+        "onnx_fp32_1_thread": timed_ms(lambda: single_thread.logits(one), repeats),
+    }

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pepperlift.config import ARM_JOINTS, ArmConfig
+from pepperlift.config import ArmConfig
+from pepperlift.joints import ARM_JOINTS
 from pepperlift.sim import PinholeCamera, Simulator
 
 #: Pepper's bottom ("mouth") camera and its field of view as qiBullet defines it.
@@ -39,8 +40,7 @@ class PepperArm:
         if arm_only_collisions:
             sim.disable_collisions("pepper", [i for n, i in links.items() if n.startswith(ARM_LINK_PREFIXES)])
         self.camera: PinholeCamera = sim.pepper_camera(BOTTOM_CAMERA_LINK, *BOTTOM_CAMERA_FOV_DEG)
-        self.low = np.array([config.ranges[j][0] for j in ARM_JOINTS])
-        self.high = np.array([config.ranges[j][1] for j in ARM_JOINTS])
+        self.low, self.high = map(np.array, config.bounds())
         self.speeds = np.array([config.hand_speed if j == "RHand" else config.joint_speed for j in ARM_JOINTS])
 
     def home(self) -> None:

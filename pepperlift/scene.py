@@ -73,6 +73,20 @@ class GrabLiftScene:
         return self.sim.render(self.arm.camera, width or self.camera_config.width,
                                height or self.camera_config.height)
 
+    def render_with_mask(self) -> tuple[np.ndarray, dict[str, int]]:
+        """The mouth camera's frame at the camera config's size, and each body's visible pixel count."""
+        return self.sim.render_with_mask(self.arm.camera, self.camera_config.width, self.camera_config.height)
+
+    def scatter_cubes(self, rng: np.random.Generator) -> None:
+        """Every cube moved to a random spot on the table or the floor (no time passes)."""
+        self.task.scatter(rng)
+
+    def hand_overlap(self, bodies) -> float:
+        """The deepest overlap (m) of Pepper with any of ``bodies``, after refreshing contacts without
+        stepping time."""
+        self.sim.detect_collisions()
+        return max(self.sim.deepest_penetration("pepper", name) for name in bodies)
+
     def state(self) -> WorldState:
         return self.task.state(self.arm.hand_links)
 

@@ -7,6 +7,7 @@ rule and a stored state can be re-checked later without the simulator.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -17,6 +18,12 @@ from pepperlift.sim import Simulator
 CUBE_SIZE = 0.04
 TABLE_BASE_Z = 0.68  # the table URDF's base link (its top board) centre
 TABLE_TOP_Z = 0.70   # its top surface
+#: A moved cube's centre above the surface it is put on (m).
+CUBE_REST_HEIGHT = 0.0201
+#: Where a moved cube is put on the table: x and y offsets from the table's centre (m).
+TABLE_AREA = ((-0.26, 0.2), (-0.36, 0.36))
+#: Where a fallen cube lies on the floor beside the table, in front of Pepper: x, and |y| (m).
+FLOOR_AREA = ((0.25, 0.9), (0.45, 0.7))
 
 
 @dataclass(frozen=True)
@@ -92,6 +99,20 @@ class GrabLiftTask:
             dx, dy = rng.uniform(-jitter, jitter, size=2) if jitter else (0.0, 0.0)
             yaw = rng.uniform(-yaw_jitter, yaw_jitter) if yaw_jitter else 0.0
             self.sim.set_pose(cube.name, (cube.xy[0] + dx, cube.xy[1] + dy, self._rest_z()), yaw)
+
+    def scatter(self, rng: np.random.Generator) -> None:
+        """Put every cube at a random spot on the table or (one in four) on the floor beside it."""
+        table_x, table_y = self.config.table_xy
+        for cube in self.config.cubes:
+            yaw = rng.uniform(-math.pi, math.pi)
+            if rng.random() < 0.25:
+                (x_low, x_high), (y_low, y_high) = FLOOR_AREA
+                self.sim.set_pose(cube.name, (rng.uniform(x_low, x_high), rng.uniform(-y_high, -y_low)
+                                              * rng.choice([-1, 1]), CUBE_REST_HEIGHT), yaw)
+            else:
+                (x_low, x_high), (y_low, y_high) = TABLE_AREA
+                self.sim.set_pose(cube.name, (table_x + rng.uniform(x_low, x_high), table_y + rng.uniform(y_low, y_high),
+                                              TABLE_TOP_Z + CUBE_REST_HEIGHT), yaw)
 
     def state(self, hand_links: frozenset[int]) -> WorldState:
         """Record the predicate's inputs from the current simulator state."""

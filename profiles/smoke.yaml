@@ -32,13 +32,13 @@ representations:
 policy:
   setting: sb3_defaults   # the quick path; tests train the demonstrations path directly
   extra_seeds: {representations: [], seeds: []}
-  timesteps:
-    pixels_320x240: 100
-    pixels_160x120: 100
-    pixels_80x60: 150
-    embeddings: 200
-    pca50: 200
-    rewards15: 200
+  timesteps:                # pixel cells: 10-30 updates after learning_starts (a 320x240 update takes ~1 s)
+    pixels_320x240: 60
+    pixels_160x120: 60
+    pixels_80x60: 80
+    embeddings: 120
+    pca50: 120
+    rewards15: 200           # long enough for the interrupt checks to catch it training
   hyperparameters: {learning_starts: 50, batch_size: 16}
 evaluation:
   timesteps: 30

@@ -10,18 +10,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 
-import yaml
-
-from common import ROOT, exit_cleanly_on_sigterm, load_params
+from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.artifacts import ArtifactError
-from pepperlift.config import ConfigError, apply_overrides, parse_params
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import evaluate, summarize
 from pepperlift.io import write_json
-from pepperlift.policy import ALGORITHMS, TrainSpec, build_env, first_gt_success, save_policy, train_policy
-from pepperlift.representations import get as get_representation
+from pepperlift.policy import (ALGORITHMS, TrainSpec, build_env, first_gt_success, grid_params, save_policy,
+                               train_policy)
 
 
 def main() -> None:
@@ -30,19 +26,8 @@ def main() -> None:
     parser.add_argument("--algo", required=True, choices=sorted(ALGORITHMS))
     parser.add_argument("--seed", type=int, required=True)
     args = parser.parse_args()
-    base = load_params()
-    cfg = base.ablation
-    if args.setting not in cfg.settings:
-        print(f"error: setting {args.setting!r} is not in ablation.settings {sorted(cfg.settings)}", file=sys.stderr)
-        raise SystemExit(2)
-    try:
-        get_representation(cfg.representation)
-        raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-        params = parse_params(apply_overrides(raw, cfg.settings[args.setting]),
-                              source=f"params.yaml + ablation.settings.{args.setting}")
-    except (ConfigError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
+    params = load_params(then=lambda base: grid_params(base, args.setting))
+    cfg = params.ablation
     exit_cleanly_on_sigterm()
     # The budget is ablation.timesteps, unless the setting is a budget lever (policy.timesteps.<representation>).
     timesteps = cfg.settings[args.setting].get("policy", {}).get("timesteps", {}).get(cfg.representation,
@@ -62,8 +47,7 @@ def main() -> None:
         finally:
             env.close()
     except ArtifactError as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
+        fail(error)
     validation = summarize(episodes)
     write_json(ROOT / "metrics" / "ablation" / f"{cell}.json", {
         "cell": cell, "setting": args.setting, "overrides": cfg.settings[args.setting],

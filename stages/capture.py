@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import multiprocessing
 import shutil
-import tempfile
 import time
 from pathlib import Path
 
@@ -16,7 +15,7 @@ from tqdm import tqdm
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
 from pepperlift.capture import SHEET_NAME, capture_session
-from pepperlift.io import write_json
+from pepperlift.io import staged_folder, write_json
 
 OUT = ROOT / "data" / "capture"
 
@@ -29,23 +28,15 @@ def _run(job):
 def main() -> None:
     params = load_params()
     exit_cleanly_on_sigterm()
-    OUT.parent.mkdir(parents=True, exist_ok=True)
     for leftover in OUT.parent.glob(".capture.*"):  # from a run killed with SIGKILL
         shutil.rmtree(leftover, ignore_errors=True)
-    staging = Path(tempfile.mkdtemp(prefix=".capture.", dir=OUT.parent))
     start = time.perf_counter()
-    jobs = [(params, session, str(staging)) for session in range(params.capture.sessions)]
-    try:
+    with staged_folder(OUT, prefix=".capture.") as staging:
+        jobs = [(params, session, str(staging)) for session in range(params.capture.sessions)]
         workers = min(params.capture.workers, len(jobs))
         with multiprocessing.get_context("spawn").Pool(workers) as pool:
             summaries = list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc="capture sessions", unit="session"))
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     elapsed = time.perf_counter() - start
-    if OUT.exists():
-        shutil.rmtree(OUT)
-    staging.rename(OUT)
     images = sum(s["success"] + s["failure"] for s in summaries)
     shutil.copyfile(OUT / "session_00" / SHEET_NAME, ROOT / "reports" / "capture_contact_sheet_session_00.png")
     write_json(ROOT / "metrics" / "capture.json", {

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -13,14 +16,35 @@ from pepperlift.config import ConfigError, Params, parse_params
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def load_params(path: Path = ROOT / "params.yaml") -> Params:
-    """Parse and validate params.yaml; exit 2 with the offending keys named on failure."""
+def load_params(then: Callable[[Params], Params] | None = None, path: Path = ROOT / "params.yaml") -> Params:
+    """Parse and validate params.yaml, then ``then(params)`` (e.g. merging a lever setting);
+    exit 2 with the offending keys named on failure."""
     try:
-        raw = yaml.safe_load(path.read_text())
-        return parse_params(raw, source=path.name)
+        params = parse_params(yaml.safe_load(path.read_text()), source=path.name)
+        return then(params) if then is not None else params
     except (ConfigError, OSError, yaml.YAMLError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
+        fail(error)
+
+
+def fail(error: BaseException | str) -> None:
+    """Exit 2 with a one-line error (bad params, a refused artifact): no traceback."""
+    print(f"error: {error}", file=sys.stderr)
+    raise SystemExit(2) from None
+
+
+def load_cell(description: str | None, then: Callable[[Params], Params], cell: Callable) -> tuple[Params, Any]:
+    """params.yaml (``then`` applied) and the policy-grid cell named by ``--algo --representation --seed``,
+    as ``cell(params, algo, representation, seed)`` makes it; exit 2 naming what is wrong."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--algo", required=True)
+    parser.add_argument("--representation", required=True)
+    parser.add_argument("--seed", type=int, required=True)
+    args = parser.parse_args()
+    params = load_params(then=then)
+    try:
+        return params, cell(params, args.algo, args.representation, args.seed)
+    except ConfigError as error:
+        fail(error)
 
 
 def exit_cleanly_on_sigterm() -> None:

@@ -6,20 +6,16 @@ reports/eval/<cell>.csv (one row per test episode, for dvc plots).
 
 from __future__ import annotations
 
-import sys
-
-from common import ROOT, exit_cleanly_on_sigterm
+from common import ROOT, exit_cleanly_on_sigterm, fail, load_cell
 from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import episodes_csv, evaluate, summarize
 from pepperlift.io import atomic_write_bytes, write_json
-from pepperlift.policy import build_env, load_policy
-from train_policy import load_grid_params, parse_cell
+from pepperlift.policy import build_env, grid_cell, grid_params, load_policy
 
 
 def main() -> None:
-    params = load_grid_params()
-    spec = parse_cell(params)
+    params, spec = load_cell(__doc__, grid_params, grid_cell)
     exit_cleanly_on_sigterm()
     import torch
 
@@ -32,8 +28,7 @@ def main() -> None:
                                 f"seed {manifest['seed']}")
         env = build_env(settings, spec.representation, ROOT / "models" / "representations" / spec.representation)
     except ArtifactError as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
+        fail(error)
     try:
         episodes = evaluate(model, env, params.evaluation.timesteps, params.evaluation.seed,
                             params.evaluation.min_episodes[spec.representation])

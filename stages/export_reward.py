@@ -2,25 +2,21 @@
 
 The configuration was chosen on validation accuracy (never test) by retrain_classifier, which
 also trained it with the mined frames when ``mining.episodes`` > 0. Writes models/reward/ (reward.keras, reward.onnx,
-manifest.json with sha256), metrics/reward_model.json, and reports/reward/*.csv for dvc plots.
+manifest.json with sha256), metrics/reward_model.json (its headline: metrics/headline_reward_model.json),
+and reports/reward/*.csv for dvc plots.
 """
 
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.classifier import DatasetError, load_split, predict_logits, success_probability
-from pepperlift.io import atomic_write_bytes, write_json
-from pepperlift.reward import RewardModel, classifier_runs, export_reward_model, load_keras
-from pepperlift.timing import timed_ms
-
-TARGET_TEST_ACCURACY = 0.98
-TARGET_P50_MS = 1.0
-MAX_RUNTIME_DIFF = 1e-5
+from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
+from pepperlift.dataset import DatasetError, load_split
+from pepperlift.io import atomic_write_bytes, csv_bytes, write_json
+from pepperlift.reward import (TARGET_P50_MS, TARGET_TEST_ACCURACY, RewardModel, RewardModelError, classifier_runs,
+                               export_reward_model, latency_ms, load_keras, runtime_difference)
 
 
 def main() -> None:
@@ -37,31 +33,15 @@ def main() -> None:
         test = load_split(ROOT / "data" / "capture", cfg.test_sessions, (params.camera.width, params.camera.height),
                           size)
     except DatasetError as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
+        fail(error)
     chosen = {"config": best, **runs[best]["config"], "round": 2 if mined else 1, "mined_frames": mined}
     out = export_reward_model(model, ROOT / "models" / "reward", size, chosen)
-
-    keras_p = success_probability(predict_logits(model, test.images))
-    onnx_model = RewardModel(out, "onnx", params.reward.threads)
-    onnx_p = np.concatenate([success_probability(onnx_model.logits(test.images[i:i + 256]))
-                             for i in range(0, len(test.images), 256)])
-    max_diff = float(np.abs(keras_p - onnx_p).max())
-    if max_diff > MAX_RUNTIME_DIFF:
-        raise SystemExit(f"error: ONNX and Keras disagree by {max_diff:.2e} (> {MAX_RUNTIME_DIFF})")
-
-    import tensorflow as tf
-
-    one = test.images[:1].astype(np.float32)
-    compiled = tf.function(lambda x: model(x, training=False))
-    single_thread = RewardModel(out, "onnx", 1)
-    repeats = params.reward.latency_repeats
-    latency = {
-        "keras_call": timed_ms(lambda: model(one, training=False), max(10, repeats // 10)),
-        "keras_tf_function": timed_ms(lambda: compiled(one), repeats),
-        f"onnx_fp32_{params.reward.threads}_threads": timed_ms(lambda: onnx_model.logits(one), repeats),
-        "onnx_fp32_1_thread": timed_ms(lambda: single_thread.logits(one), repeats),
-    }
+    exported = RewardModel(out, "onnx", params.reward.threads)
+    try:
+        max_diff, onnx_p = runtime_difference(model, exported, test.images)
+    except RewardModelError as error:
+        fail(error)
+    latency = latency_ms(model, out, test.images[0], params.reward.threads, params.reward.latency_repeats)
     runtime_key = f"onnx_fp32_{params.reward.threads}_threads"
     test_scores = round2["round2"]["test"]
     write_json(ROOT / "metrics" / "reward_model.json", {
@@ -86,12 +66,14 @@ def main() -> None:
         "meets_accuracy_target": test_scores["accuracy"] >= TARGET_TEST_ACCURACY,
         "meets_latency_target": latency[runtime_key]["p50_ms"] <= TARGET_P50_MS,
     })
+    write_json(ROOT / "metrics" / "headline_reward_model.json", {  # the reward model's row of `dvc metrics show`
+        "reward_test_accuracy": test_scores["accuracy"], "reward_test_recall": test_scores["recall"]})
     reports = ROOT / "reports" / "reward"
-    rows = ["actual,predicted"] + [f"{int(a)},{int(p >= 0.5)}" for a, p in zip(test.labels, onnx_p)]
-    atomic_write_bytes(reports / "test_confusion.csv", ("\n".join(rows) + "\n").encode())
-    rows = ["config,val_accuracy,test_accuracy"] + [
-        f"{n},{runs[n]['val']['accuracy']},{runs[n]['test']['accuracy']}" for n in names]
-    atomic_write_bytes(reports / "configs.csv", ("\n".join(rows) + "\n").encode())
+    atomic_write_bytes(reports / "test_confusion.csv", csv_bytes(
+        ["actual", "predicted"], [[int(a), int(p >= 0.5)] for a, p in zip(test.labels, onnx_p)]))
+    atomic_write_bytes(reports / "configs.csv", csv_bytes(
+        ["config", "val_accuracy", "test_accuracy"],
+        [[n, runs[n]["val"]["accuracy"], runs[n]["test"]["accuracy"]] for n in names]))
     print(f"chose {best} (round {chosen['round']}): val {round2['round2']['val']['accuracy']:.4f}, test {test_scores['accuracy']:.4f}; "
           f"ONNX p50 {latency[runtime_key]['p50_ms']:.2f} ms; max |ONNX - Keras| = {max_diff:.1e}")
 

@@ -11,7 +11,7 @@ import multiprocessing
 import time
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.artifacts import staged_folder
+from pepperlift.io import staged_folder
 from pepperlift.io import write_json
 from pepperlift.mining import mine_shard
 from pepperlift.reward import choose_classifier, classifier_runs

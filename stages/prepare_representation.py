@@ -8,12 +8,11 @@ only a manifest, so each training cell depends on exactly its own representation
 from __future__ import annotations
 
 import argparse
-import sys
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
+from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.artifacts import ArtifactError
-from pepperlift.classifier import DatasetError
-from pepperlift.representations import PrepareInputs, prepare
+from pepperlift.dataset import DatasetError
+from pepperlift.representations import PrepareInputs, get, prepare
 
 
 def main() -> None:
@@ -22,9 +21,11 @@ def main() -> None:
     args = parser.parse_args()
     params = load_params()
     if args.name not in params.policy.representations:
-        print(f"error: --name {args.name!r} is not in policy.representations {list(params.policy.representations)}",
-              file=sys.stderr)
-        raise SystemExit(2)
+        fail(f"--name {args.name!r} is not in policy.representations {list(params.policy.representations)}")
+    try:
+        get(args.name)  # the registry's own lookup names the representations it knows
+    except ValueError as error:
+        fail(f"params.yaml: policy.representations: {error}")
     exit_cleanly_on_sigterm()
     inputs = PrepareInputs(ROOT / "data" / "capture", params.classifier.train_sessions,
                            (params.camera.width, params.camera.height), params.representations.pca,
@@ -32,8 +33,7 @@ def main() -> None:
     try:
         manifest = prepare(args.name, inputs, ROOT / "models" / "representations" / args.name)
     except (DatasetError, ArtifactError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        raise SystemExit(2) from None
+        fail(error)
     print(f"{args.name}: {sorted(manifest['files']) or 'no resource files'}")
 
 

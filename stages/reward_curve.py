@@ -10,7 +10,7 @@ import numpy as np
 
 from common import ROOT, load_params
 from pepperlift.demo import filmstrip, run_grab_and_lift
-from pepperlift.io import atomic_write_bytes, write_png
+from pepperlift.io import atomic_write_bytes, csv_bytes, write_png
 from pepperlift.reward import RewardModel
 from pepperlift.scene import GrabLiftScene
 
@@ -23,11 +23,11 @@ def main() -> None:
         frames = run_grab_and_lift(scene, demo, np.random.default_rng(params.seed))
     rewards = model(np.stack([frame.image for frame in frames]))
     # log10 shows the rise before the lift, where the probability is still far below 0.01.
-    rows = ["frame,phase,reward,log10_reward,ground_truth"] + [
-        f"{i},{f.phase},{r:.3e},{np.log10(max(float(r), 1e-30)):.3f},{int(f.success)}"
-        for i, (f, r) in enumerate(zip(frames, rewards))]
+    rows = [[i, f.phase, f"{r:.3e}", f"{np.log10(max(float(r), 1e-30)):.3f}", int(f.success)]
+            for i, (f, r) in enumerate(zip(frames, rewards))]
     out = ROOT / "reports" / "reward"
-    atomic_write_bytes(out / "scripted_episode.csv", ("\n".join(rows) + "\n").encode())
+    atomic_write_bytes(out / "scripted_episode.csv",
+                       csv_bytes(["frame", "phase", "reward", "log10_reward", "ground_truth"], rows))
     write_png(out / "scripted_episode.png", filmstrip(frames, columns=params.reward.curve_frames_per_phase,
                                                                  extra=[f"r={r:.1e}" for r in rewards]))
     print("reward per frame:", " ".join(f"{r:.1e}" for r in rewards))

@@ -7,14 +7,12 @@ accuracy, precision, recall, confusion) and reports/classifier/<name>/ (dvclive 
 from __future__ import annotations
 
 import argparse
-import shutil
 import sys
-import tempfile
-from pathlib import Path
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.classifier import DatasetError, load_split, predict_logits, scores, success_probability, train
-from pepperlift.io import write_json
+from pepperlift.classifier import predict_logits, scores, success_probability, train
+from pepperlift.dataset import DatasetError, load_split
+from pepperlift.io import staged_folder, write_json
 
 
 def config_name(epochs: int, batch_size: int) -> str:
@@ -48,24 +46,13 @@ def main() -> None:
     name = config_name(args.epochs, args.batch_size)
     model_dir = ROOT / "models" / "classifier" / name
     live_dir = ROOT / "reports" / "classifier" / name
-    for path in (model_dir, live_dir):
-        path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{name}.", dir=model_dir.parent))
-    try:
-        with Live(dir=str(staging / "live"), save_dvc_exp=False, dvcyaml=None, report=None) as live:
+    with staged_folder(live_dir) as live_staging, staged_folder(model_dir) as model_staging:
+        with Live(dir=str(live_staging), save_dvc_exp=False, dvcyaml=None, report=None) as live:
             model, history, seconds = train(splits["train"], splits["val"], size, args.epochs, args.batch_size,
                                             cfg.learning_rate, params.seed, live)
         results = {split: scores(data.labels, success_probability(predict_logits(model, data.images)))
                    for split, data in splits.items()}
-        model.save(staging / "model.keras")
-        for path in (model_dir, live_dir):
-            if path.exists():
-                shutil.rmtree(path)
-        (staging / "live").rename(live_dir)
-        staging.rename(model_dir)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+        model.save(model_staging / "model.keras")
     write_json(ROOT / "metrics" / "classifier" / f"{name}.json", {
         "config": {"epochs": args.epochs, "batch_size": args.batch_size, "learning_rate": cfg.learning_rate},
         **results, "train_seconds": round(seconds, 1),

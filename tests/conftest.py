@@ -15,6 +15,11 @@ from pepperlift.profiles import load_yaml, render_profile  # noqa: E402
 from pepperlift.config import parse_params  # noqa: E402
 
 
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """The smoke pipeline checks first: with two workers (`make test`), the longest file starts at once."""
+    items.sort(key=lambda item: item.nodeid.split("::")[0] != "tests/test_pipeline.py")
+
+
 def default_signals() -> None:
     """``preexec_fn`` for a stage the test interrupts: SIGINT back to its default. A shell that starts a
     command in the background (``cmd &`` without job control) leaves SIGINT ignored in it and its
@@ -66,7 +71,7 @@ SOURCE = (320, 240)
 
 @pytest.fixture(scope="session")
 def splits(smoke_capture):
-    from pepperlift.classifier import load_split
+    from pepperlift.dataset import load_split
 
     return {"train": load_split(smoke_capture, [0, 1], SOURCE, SIZE), "val": load_split(smoke_capture, [2], SOURCE, SIZE)}
 

@@ -15,7 +15,8 @@ from PIL import Image
 
 from conftest import ROOT, default_signals
 from pepperlift import capture
-from pepperlift.capture import INDEX_NAME, SHEET_NAME, capture_session, read_index, session_offsets
+from pepperlift.capture import SHEET_NAME, capture_session, session_offsets
+from pepperlift.dataset import INDEX_NAME, read_index
 from pepperlift.task import WorldState, is_success
 
 

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pepperlift.classifier import (DatasetError, build_model, load_split, predict_logits, scores,
-                                   success_probability, train)
+from pepperlift.classifier import build_model, predict_logits, scores, success_probability, train
+from pepperlift.dataset import DatasetError, load_split, preprocess
 from pepperlift.reward import (KERAS_FILE, MANIFEST, ONNX_FILE, RewardModel, RewardModelError, check_keras_file,
                                load_keras)
 
@@ -54,6 +54,19 @@ def test_reward_of_raw_frames_is_a_probability(exported, smoke_capture):
     model = RewardModel(exported)
     single, batch = model(frame), model(np.stack([frame, frame]))
     assert 0.0 <= single <= 1.0 and batch.shape == (2,) and batch[0] == pytest.approx(single)
+
+
+def test_reward_model_on_raw_frames_equals_keras_on_preprocessed_frames(exported, trained, smoke_capture):
+    """What the env pays (RewardModel on full-size camera frames) is the trained Keras model's probability
+    of the same frames after the classifier's own preprocessing: no resize or dtype drift in between."""
+    files = sorted((smoke_capture / "session_00" / "success").glob("*.png"))[:3]
+    files += sorted((smoke_capture / "session_00" / "failure").glob("*.png"))[:3]
+    frames = np.stack([np.asarray(Image.open(path)) for path in files])
+    assert frames.shape[1:] == (SOURCE[1], SOURCE[0], 3)
+    keras_p = success_probability(predict_logits(trained[0], np.stack([preprocess(f, SIZE) for f in frames])))
+    for runtime, tolerance in (("keras", 1e-6), ("onnx", 1e-5)):
+        reward = RewardModel(exported, runtime)(frames)
+        assert reward.shape == (6,) and np.abs(reward - keras_p).max() <= tolerance, runtime
 
 
 @pytest.mark.parametrize("name", [KERAS_FILE, ONNX_FILE])

@@ -12,6 +12,7 @@ import yaml
 
 from conftest import ROOT
 from pepperlift.config import ConfigError, parse_params
+from pepperlift.policy import grid_params
 from pepperlift.profiles import deep_merge, render_profile
 
 
@@ -54,8 +55,6 @@ def test_committed_params_yaml_is_a_generated_profile():
     ("arm.ranges.RHand", [0.5, 0.2], "arm.ranges.RHand"),                # decreasing range
     ("arm.home.RShoulderRoll", 0.5, "arm.home.RShoulderRoll"),                 # outside the joint limit
     ("demo.cube", "green", "demo.cube"),                    # names no cube
-    ("policy.algorithms", ["ddpg", "ppo"], "policy.algorithms"),          # unknown algorithm
-    ("policy.representations", ["pixels_1x1"], "policy.representations"),  # unknown representation
     ("policy.timesteps.rewards15", 0, "policy.timesteps"),               # zero budget
     ("policy.timesteps.rewards15", KeyError, "policy.timesteps"),        # no budget for a trained cell
     ("policy.n_envs", "2", "policy.n_envs"),                             # wrong type
@@ -89,14 +88,32 @@ def test_committed_params_yaml_is_a_generated_profile():
     ("policy.setting", "reach_fast", "policy.setting"),                  # names no ablation setting
     ("policy.extra_seeds.seeds", [0, 1], "policy.extra_seeds"),          # seed 0 is in policy.seeds
     ("policy.extra_seeds.representations", ["pca51"], "policy.extra_seeds"),  # not a trained representation
-    ("policy.demonstrations.per_representation", {"pixels_1x1": {"episodes": 2}},
-     "policy.demonstrations: per_representation: unknown representation 'pixels_1x1'"),  # unknown name
     ("policy.demonstrations.per_representation", {"pca50": {"episodez": 2}},
      "policy.demonstrations.per_representation.pca50.episodez"),         # typo key
 ])
 def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
     with pytest.raises(ConfigError) as error:
         parse_params(broken(default_raw, path, value))
+    assert f"params.yaml: {key}" in str(error.value)
+
+
+@pytest.mark.parametrize("path, value, key", [
+    ("policy.algorithms", ["ddpg", "ppo"], "policy.algorithms: unknown algorithm 'ppo'"),
+    ("policy.representations", ["pixels_1x1"], "policy.representations: unknown representation 'pixels_1x1'"),
+    ("policy.demonstrations.per_representation", {"pixels_1x1": {"episodes": 2}},
+     "policy.demonstrations: per_representation: unknown representation 'pixels_1x1'"),
+    ("ablation.representation", "pca51", "ablation.representation: unknown representation 'pca51'"),
+])
+def test_unknown_registry_names_are_rejected_by_the_grid_naming_the_key(default_raw, path, value, key):
+    """config is schema only; the policy stages check names against the registries (grid_params)."""
+    raw = broken(default_raw, path, value)
+    if path == "policy.representations":
+        raw = broken(broken(raw, "policy.extra_seeds.representations", []), "evaluation.filmstrip_representations", [])
+        raw["policy"]["timesteps"]["pixels_1x1"] = 10
+        raw["evaluation"]["min_episodes"]["pixels_1x1"] = 1
+    params = parse_params(raw)  # the schema accepts any name
+    with pytest.raises(ConfigError) as error:
+        grid_params(params)
     assert f"params.yaml: {key}" in str(error.value)
 
 
@@ -141,9 +158,7 @@ def test_the_grid_lists_every_cell_once_with_its_extra_seeds(default_raw):
 
 
 def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
-    from pepperlift.config import with_policy_setting
-
-    default = with_policy_setting(parse_params(yaml.safe_load(render_profile("default", ROOT / "profiles"))))
+    default = grid_params(parse_params(yaml.safe_load(render_profile("default", ROOT / "profiles"))))
     assert default.policy.setting == "reach_pad_demos"
     assert (default.arm.action_mode, default.env.reward_history_pad) == ("reach", 0.5)
     assert dict(default.policy.hyperparameters) == {"action_noise_sigma": 0.1}
@@ -152,7 +167,7 @@ def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
     assert default.policy.demonstrations.for_representation("pixels_320x240") == {
         "episodes": 2, "sigma": 0.1, "bc_steps": 200, "critic_steps": 0, "bc_weight": 1.0}
     raw_paper = parse_params(yaml.safe_load(render_profile("paper", ROOT / "profiles")))
-    paper = with_policy_setting(raw_paper)
+    paper = grid_params(raw_paper)
     assert paper == raw_paper and paper.policy.setting == "sb3_defaults"
     assert (paper.arm.action_mode, paper.env.reward_history_pad, dict(paper.policy.hyperparameters)) == (
         "incremental", 0.0, {})
@@ -160,10 +175,8 @@ def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
 
 
 def test_a_setting_that_breaks_params_is_named_when_the_grid_merges_it(default_raw):
-    from pepperlift.config import with_policy_setting
-
     raw = broken(default_raw, "ablation.settings.noise", {"policy": {"hyperparameters": {"batch_szie": 8}}})
     params = parse_params(broken(raw, "policy.setting", "noise"))  # the settings are checked where they are used
-    with pytest.raises(ConfigError, match=r"params.yaml \+ ablation.settings.noise \(policy.setting\): "
+    with pytest.raises(ConfigError, match=r"params.yaml \+ ablation.settings.noise: "
                                           r"policy.hyperparameters: unknown key 'batch_szie'"):
-        with_policy_setting(params)
+        grid_params(params)

@@ -26,8 +26,7 @@ def _ddpg(vec_env):
 def test_grasp_cycle_is_the_demo_grasp_as_normalised_reach_commands(smoke_params):
     arm = smoke_params.arm.model_copy(update={"action_mode": "reach"})
     cycle = np.array(grasp_cycle(smoke_params.demo, arm))
-    low = np.array([arm.ranges[j][0] for j in ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])
-    high = np.array([arm.ranges[j][1] for j in ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])
+    low, high = map(np.array, arm.bounds())
     np.testing.assert_allclose(low + (cycle + 1.0) / 2.0 * (high - low), grasp_angles(smoke_params.demo), atol=1e-5)
     assert cycle.shape == (3, 4) and np.all(np.abs(cycle) <= 1.0)
     assert cycle[0, 2] > cycle[1, 2]  # open, then closed
@@ -154,9 +153,10 @@ def test_image_policies_learn_from_demonstrations_in_the_layout_sb3_stores(env_s
 
 
 def test_grid_cells_take_their_representations_demonstration_sizes_and_deviations(default_raw):
-    from pepperlift.config import parse_params, with_policy_setting
+    from pepperlift.config import parse_params
+    from pepperlift.policy import grid_params
 
-    params = with_policy_setting(parse_params(default_raw))
+    params = grid_params(parse_params(default_raw))
     pixels = TrainSpec.from_params(params, "td3", "pixels_320x240", 0)
     rewards = TrainSpec.from_params(params, "td3", "rewards15", 1)
     assert (pixels.demonstrations["episodes"], pixels.demonstrations["critic_steps"]) == (2, 0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pepperlift.joints import ARM_JOINTS
 from pepperlift.ablation import aggregate, markdown, winner
 from pepperlift.env import EnvSettings, env_deviations, make
 from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, summarize, wilson_interval
@@ -80,7 +81,7 @@ def test_delta_actions_move_each_target_by_command_times_speed(smoke_params):
     arm = smoke_params.arm.model_copy(update={"action_mode": "delta"})
     with GrabLiftScene(smoke_params.scene, smoke_params.camera, arm, smoke_params.grasp) as scene:
         scene.reset(np.random.default_rng(2))
-        home = np.array([arm.home[j] for j in ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])
+        home = np.array([arm.home[j] for j in ARM_JOINTS])
         assert scene.act(np.zeros(4)) == arm.steps_per_action(smoke_params.scene.physics_hz)
         np.testing.assert_allclose(scene.arm.targets, home)
         scene.act(np.array([1.0, 0.0, -0.5, 0.0]))
@@ -101,7 +102,7 @@ def test_evaluation_scores_a_scripted_grasp_1_and_holding_still_0(env_settings, 
         arm = env.unwrapped.scene.arm
         grasp = OpenLoopPolicy([arm.angles_to_command(a) for a in _grasp_angles(smoke_params.demo)])
         still = OpenLoopPolicy([arm.angles_to_command([smoke_params.arm.home[j] for j in
-                                                        ("RShoulderPitch", "RElbowRoll", "RHand", "RShoulderRoll")])])
+                                                        ARM_JOINTS])])
         grasped = summarize(evaluate(grasp, env, 1, 2, min_episodes=4))  # seeds 2..5
         held = summarize(evaluate(still, env, 1, 2, min_episodes=2))
     finally:

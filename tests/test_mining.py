@@ -7,8 +7,7 @@ import json
 import numpy as np
 from PIL import Image
 
-from pepperlift.capture import read_index
-from pepperlift.classifier import load_split
+from pepperlift.dataset import load_split, read_index
 from pepperlift.mining import KerasScorer, mine_shard
 from pepperlift.reward import choose_classifier
 

@@ -1,8 +1,11 @@
 """The CI reproducibility checks: the smoke pipeline through DVC in a temporary copy of the repository.
 
-The checks run in file order on one copy: full repro, no-op repro, metrics, outputs, targeted
-re-runs after param changes, bad input, faults, and a rebuild from scratch. Each check's time is
-printed by pytest's ``--durations`` (the README test command passes it).
+One smoke `dvc repro` is shared by every check (the module's ``repo`` fixture). Each check starts from
+that reproduced state and puts it back when it is done (params restored, outputs checked out or
+restored from DVC's run cache, asserted up to date), so the checks can run in any order or alone:
+full repro, no-op repro, metrics, outputs, targeted re-runs after param changes, bad input, faults,
+and a rebuild from scratch (which works on its own copy). Each check's time is printed by pytest's
+``--durations`` (the README test command passes it).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -87,6 +91,43 @@ def edit_params(repo: Path, path: str, value) -> None:
     (repo / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
 
 
+def up_to_date(root: Path) -> bool:
+    return "up to date" in dvc(root, "status", "dvc.yaml").stdout
+
+
+KEPT = ("params.yaml", "dvc.lock", "metrics", "reports")  # what a check may change besides DVC's cached outputs
+
+
+@contextmanager
+def restored(root: Path):
+    """Whatever the block changes (params, the lock, outputs), the reproduced state is put back afterwards
+    without running anything: the files DVC does not cache are copied back, the cached ones checked out
+    of DVC's cache by the original lock; then the pipeline is asserted up to date."""
+    backup = root.parent / f"backup-{time.monotonic_ns()}"
+    backup.mkdir()
+    for name in KEPT:
+        (shutil.copytree if (root / name).is_dir() else shutil.copy2)(root / name, backup / name)
+    try:
+        yield
+    finally:
+        for name in KEPT:
+            if (root / name).is_dir():
+                shutil.rmtree(root / name)
+            (shutil.copytree if (backup / name).is_dir() else shutil.copy2)(backup / name, root / name)
+        shutil.rmtree(backup)
+        dvc(root, "checkout", "--force", "dvc.yaml")
+    assert up_to_date(root)
+
+
+@contextmanager
+def edited(root: Path, changes: dict):
+    """params.yaml with ``changes`` (dotted path -> value) inside the block; afterwards all is as before."""
+    with restored(root):
+        for path, value in changes.items():
+            edit_params(root, path, value)
+        yield
+
+
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
     """A fresh copy of the repository (tracked and unignored files), on the smoke profile, reproduced."""
@@ -117,31 +158,23 @@ def test_second_repro_runs_no_stage(repo):
     assert ran(dvc(repo["root"], "repro")) == set()
 
 
-def test_metrics_show_lists_every_metric_with_finite_values(repo):
+def test_metrics_show_is_a_small_headline_table_with_finite_values(repo):
+    """Plain `dvc metrics show`: one row per (algorithm, representation) plus the reward model, <= 15 columns."""
     root = repo["root"]
     params = yaml.safe_load((root / "params.yaml").read_text())
-    cells = [f"{a}-{r}-s{s}" for a in params["policy"]["algorithms"] for r in params["policy"]["representations"]
-             for s in params["policy"]["seeds"]]
+    cells = [f"{a}-{r}" for a in params["policy"]["algorithms"] for r in params["policy"]["representations"]]
     shown = json.loads(dvc(root, "metrics", "show", "--json").stdout)
-    files = {name for workspace in shown.values() for name in workspace["data"]}
-    expected = {"metrics/capture.json", "metrics/grasp_demo.json", "metrics/reward_model.json", "metrics/results.json",
-                *(f"metrics/policies/{c}.json" for c in cells), *(f"metrics/eval/{c}.json" for c in cells)}
-    assert expected <= files, expected - files
-
-    def finite(value):
-        if isinstance(value, float):
-            assert math.isfinite(value)
-        elif isinstance(value, dict):
-            for item in value.values():
-                finite(item)
-        elif isinstance(value, list):
-            for item in value:
-                finite(item)
-
-    for workspace in shown.values():
-        for name, entry in workspace["data"].items():
-            assert "error" not in entry, (name, entry)
-            finite(entry["data"])
+    entries = {name: entry for workspace in shown.values() for name, entry in workspace["data"].items()}
+    assert set(entries) == {f"metrics/headline/{c}.json" for c in cells} | {"metrics/headline_reward_model.json"}
+    columns = set()
+    for name, entry in entries.items():
+        assert "error" not in entry, (name, entry)
+        for key, value in entry["data"].items():
+            assert value is None or (isinstance(value, (int, float)) and math.isfinite(value)), (name, key, value)
+            columns.add(key)
+    assert len(columns) + 1 <= 15, sorted(columns)  # + the Path column
+    table = dvc(root, "metrics", "show").stdout.splitlines()
+    assert len(table) == len(entries) + 1 and len(table[0].split()) == len(columns) + 1
 
 
 def test_results_have_the_full_schema_and_the_report_every_cell(repo):
@@ -194,19 +227,19 @@ def test_every_trained_policy_loads_and_acts(repo):
             env.close()
 
 
-def test_an_evaluation_param_reruns_only_evaluation_and_report(repo):
+def test_an_evaluation_param_reruns_only_those_evaluations_and_the_report(repo):
+    """A representation's own test-episode count re-runs its evaluation cells and the report, nothing else."""
     root = repo["root"]
-    edit_params(root, "evaluation.timesteps", 40)
-    reran = ran(dvc(root, "repro"))
-    expected = {s for s in stage_names(root) if s.startswith("evaluate_policy@")} | {"report"}
-    assert reran == expected
+    with edited(root, {"evaluation.min_episodes.pca50": 2}):
+        reran = ran(dvc(root, "repro"))
+    expected = {s for s in stage_names(root) if s.startswith("evaluate_policy@") and "-pca50-" in s} | {"report"}
+    assert reran == expected and len(expected) == 3
 
 
 def test_a_pca_param_reruns_only_the_pca_cells(repo):
     root = repo["root"]
-    edit_params(root, "representations.pca.width", 80)
-    edit_params(root, "representations.pca.height", 60)
-    reran = ran(dvc(root, "repro"))
+    with edited(root, {"representations.pca.width": 80, "representations.pca.height": 60}):
+        reran = ran(dvc(root, "repro"))
     names = stage_names(root)
     expected = ({s for s in names if s.startswith("prepare_representation@")}
                 | {s for s in names if s.startswith(("train_policy@", "evaluate_policy@")) and "-pca50-" in s}
@@ -216,9 +249,9 @@ def test_a_pca_param_reruns_only_the_pca_cells(repo):
 
 def test_a_reward_export_param_reruns_only_the_export(repo):
     root = repo["root"]
-    edit_params(root, "reward.latency_repeats", 7)
-    assert ran(dvc(root, "repro")) == {"export_reward"}  # the re-export is byte-identical
-    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
+    with edited(root, {"reward.latency_repeats": 7}):
+        assert ran(dvc(root, "repro")) == {"export_reward"}  # the re-export is byte-identical
+        assert up_to_date(root)
 
 
 BAD_PARAMS = [
@@ -226,8 +259,10 @@ BAD_PARAMS = [
     ("evaluation.timesteps", 0, "evaluation.timesteps", ["stages/evaluate_policy.py", *CELL_ARGS]),    # zero
     ("capture.sessions", -3, "capture.sessions", ["stages/capture.py"]),                                # negative
     ("policy.algorithms", ["ddpg", "ppo"], "policy.algorithms", ["stages/report.py"]),                  # unknown
-    ("policy.representations", ["pixels_1x1"], "policy.representations",
-     ["stages/prepare_representation.py", "--name", "pixels_1x1"]),
+    ("policy.demonstrations.per_representation", {"pixels_1x1": {"episodes": 2}},                    # unknown
+     "policy.demonstrations: per_representation: unknown representation", ["stages/train_policy.py", *CELL_ARGS]),
+    ("ablation.representation", "pca51", "ablation.representation: unknown representation",          # unknown
+     ["stages/ablation_cell.py", "--setting", "sb3_defaults", "--algo", "ddpg", "--seed", "0"]),
     ("policy.hyperparameters", {"learning_rate": "1e-3"}, "policy.hyperparameters",                    # YAML 1.1
      ["stages/train_policy.py", *CELL_ARGS]),
     ("evaluation.timestep", 30, "evaluation.timestep", ["stages/evaluate_policy.py", *CELL_ARGS]),     # typo key
@@ -250,26 +285,25 @@ def test_bad_params_fail_naming_the_key_before_any_side_effect(repo, path, value
     assert snapshot(root) == before
 
 
+def files(root: Path) -> dict[str, str]:
+    """sha256 of every file the pipeline writes (data, models, metrics, reports)."""
+    return {f"{name}/{path}": digest for name in ("data", "models", "metrics", "reports")
+            for path, digest in tree_hashes(root / name).items()}
+
+
 def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(repo):
     root = repo["root"]
     original, lock = (root / "params.yaml").read_text(), (root / "dvc.lock").read_bytes()
-    runs = run_cache_entries(root)
-    backup = root.parent / "backup"
-    for name in ("metrics", "reports"):  # DVC clears a stage's outputs before it runs the stage
-        shutil.copytree(root / name, backup / name)
-    try:
-        edit_params(root, "policy.n_envs", "two")
+    runs, before = run_cache_entries(root), files(root)
+    with edited(root, {"policy.n_envs": "two"}):
         result = dvc(root, "repro", check=False)
-    finally:
-        (root / "params.yaml").write_text(original)
-        for name in ("metrics", "reports"):
-            shutil.rmtree(root / name)
-            shutil.copytree(backup / name, root / name)
-        shutil.rmtree(backup)
-    assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
-    assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
-    dvc(root, "checkout", "dvc.yaml")
-    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
+        # Checked before anything is restored: DVC itself cleared the failing stages' outputs (they are in
+        # its cache), but the stage wrote nothing new and changed no file, the lock or the run cache.
+        after = files(root)
+        assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
+        assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
+        assert set(after) <= set(before) and all(before[name] == digest for name, digest in after.items())
+    assert (root / "params.yaml").read_text() == original
 
 
 def _cell_outputs(root: Path) -> list[Path]:
@@ -346,44 +380,45 @@ def test_truncated_policy_zip_is_a_clear_error_without_metrics(repo):
     assert not (root / "metrics" / "eval" / f"{CELL}.json").exists()
     dvc(root, "checkout", "--force", "dvc.yaml")
     assert ran_or_restored(dvc(root, "repro")) == {f"evaluate_policy@{CELL[:-3]}-0"}
-    assert (root / "metrics" / "eval" / f"{CELL}.json").is_file()
+    assert (root / "metrics" / "eval" / f"{CELL}.json").is_file() and up_to_date(root)
 
 
 @pytest.mark.parametrize("damage", ["truncate", "random"])
 def test_damaged_reward_model_is_a_clear_error_without_outputs(repo, damage):
     root = repo["root"]
     path = root / "models" / "reward" / "reward.onnx"
-    if damage == "truncate":
-        _damage(path)
-    else:
-        path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
-    result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
-    assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
-    assert not any(path.exists() for path in _cell_outputs(root))
-    dvc(root, "checkout", "--force", "dvc.yaml")
-    assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
-    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
+    with restored(root):  # (that `dvc repro` then re-runs a cell with no outputs: the interrupt checks)
+        if damage == "truncate":
+            _damage(path)
+        else:
+            path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
+        result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
+        assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
+        assert not any(path.exists() for path in _cell_outputs(root))
 
 
 def test_truncated_image_is_a_clear_error_listing_the_file(repo):
     root = repo["root"]
     params = yaml.safe_load((root / "params.yaml").read_text())
     image = sorted((root / "data" / "capture" / "session_00" / "success").glob("*.png"))[0]
-    _damage(image)
-    epochs, batch = params["classifier"]["epochs"][0], params["classifier"]["batch_sizes"][0]
-    result = run(root, sys.executable, "stages/train_classifier.py", "--epochs", str(epochs), "--batch-size",
-                 str(batch), check=False, timeout=300)
-    assert result.returncode == 2 and image.name in result.stderr
-    dvc(root, "checkout", "--force", "dvc.yaml")
-    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
+    with restored(root):
+        _damage(image)
+        before = files(root)
+        epochs, batch = params["classifier"]["epochs"][0], params["classifier"]["batch_sizes"][0]
+        result = run(root, sys.executable, "stages/train_classifier.py", "--epochs", str(epochs), "--batch-size",
+                     str(batch), check=False, timeout=300)
+        assert result.returncode == 2 and image.name in result.stderr and "Traceback" not in result.stderr
+        assert files(root) == before  # no model, curve, metrics or staging folder written, none removed
 
 
-def test_rebuild_from_scratch_restores_identical_images(repo):
+def test_rebuild_from_scratch_restores_identical_images(repo, tmp_path):
+    """A copy without data, lock or DVC cache captures the very same images (the shared copy is left as it is)."""
     root = repo["root"]
     images = tree_hashes(root / "data" / "capture")
-    shutil.rmtree(root / "data")
-    (root / "dvc.lock").unlink()
-    shutil.rmtree(root / ".dvc" / "cache")
-    result = dvc(root, "repro", "capture")
+    scratch = tmp_path / "scratch"
+    shutil.copytree(root, scratch, symlinks=True, ignore=lambda folder, names: [
+        n for n in names if (Path(folder) == root and n in ("data", "models", "dvc.lock"))
+        or (Path(folder) == root / ".dvc" and n in ("cache", "tmp"))])
+    result = dvc(scratch, "repro", "capture")
     assert "capture" in ran(result)
-    assert tree_hashes(root / "data" / "capture") == images
+    assert tree_hashes(scratch / "data" / "capture") == images

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pepperlift.config import ARM_JOINTS
+from pepperlift.joints import ARM_JOINTS
 from pepperlift.demo import filmstrip, run_grab_and_lift
 from pepperlift.io import png_bytes
 from pepperlift.scene import GrabLiftScene
