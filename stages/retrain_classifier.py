@@ -16,10 +16,9 @@ import sys
 import numpy as np
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.io import staged_folder
 from pepperlift.classifier import predict_logits, scores, success_probability, train
 from pepperlift.dataset import DatasetError, Split, load_split, read_index
-from pepperlift.io import write_json
+from pepperlift.io import staged_folder, write_json
 from pepperlift.mining import audit
 from pepperlift.reward import choose_classifier, classifier_runs
 

@@ -67,10 +67,15 @@ def tree_hashes(folder: Path) -> dict[str, str]:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+def files(root: Path) -> dict[str, str]:
+    """sha256 of every file the pipeline writes (data, models, metrics, reports)."""
+    return {f"{name}/{path}": digest for name in ("data", "models", "metrics", "reports")
+            for path, digest in tree_hashes(root / name).items()}
+
+
 def snapshot(repo: Path) -> dict[str, str]:
-    return {name: hashlib.sha256(str(sorted(tree_hashes(repo / name).items())).encode()).hexdigest()
-            for name in ("data", "models", "metrics", "reports")} | {
-        "dvc.lock": hashlib.sha256((repo / "dvc.lock").read_bytes()).hexdigest()}
+    """``files`` and the lock: everything a failed stage must leave as it was."""
+    return files(repo) | {"dvc.lock": hashlib.sha256((repo / "dvc.lock").read_bytes()).hexdigest()}
 
 
 def run_cache_entries(repo: Path) -> int:
@@ -283,12 +288,6 @@ def test_bad_params_fail_naming_the_key_before_any_side_effect(repo, path, value
     assert result.returncode == 2, result.stderr[-2000:]
     assert f"params.yaml: {key}" in result.stderr
     assert snapshot(root) == before
-
-
-def files(root: Path) -> dict[str, str]:
-    """sha256 of every file the pipeline writes (data, models, metrics, reports)."""
-    return {f"{name}/{path}": digest for name in ("data", "models", "metrics", "reports")
-            for path, digest in tree_hashes(root / name).items()}
 
 
 def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(repo):
