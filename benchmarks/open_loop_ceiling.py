@@ -8,6 +8,9 @@ demonstrations of ``policy.demonstrations`` play, without their noise), and reco
 success with its Wilson interval and the predicted success (the grasp ends by showing the held cube).
 
     python benchmarks/open_loop_ceiling.py [--episodes 100]   # writes metrics/open_loop_ceiling.json
+    python benchmarks/open_loop_ceiling.py --setting reach_pad_demos_aimed [--validation]
+        # the grasp as that lever setting aims it (policy.demonstrations.aim), on the test or the validation
+        # resets; writes metrics/open_loop_ceiling-<setting>[-validation].json
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from pepperlift.demonstrations import grasp_cycle  # noqa: E402
 from pepperlift.env import EnvSettings, make  # noqa: E402
 from pepperlift.evaluation import OpenLoopPolicy, evaluate, summarize  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
+from pepperlift.policy import grid_params  # noqa: E402
 from pepperlift.representations import wrap  # noqa: E402
 
 
@@ -48,29 +52,37 @@ class RetryCycle:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--setting", help="play the grasp as this lever setting (ablation.settings) aims it")
+    parser.add_argument("--validation", action="store_true",
+                        help="on the validation resets (ablation.validation_seed + k) instead of the test ones")
     args = parser.parse_args()
-    params = load_params()
-    results = {"episodes": args.episodes, "seed": params.evaluation.seed, "modes": {}}
-    for name in ("reach", "delta", "reach_retry"):
+    params = load_params(then=(lambda base: grid_params(base, args.setting)) if args.setting else None)
+    aim = params.policy.demonstrations.aim
+    seed = params.ablation.validation_seed if args.validation else params.evaluation.seed
+    results = {"episodes": args.episodes, "seed": seed, "setting": args.setting,
+               "aim": aim.model_dump(mode="json", exclude_none=True), "modes": {}}
+    aimed = bool(results["aim"])
+    for name in ("reach", "reach_retry") if aimed else ("reach", "delta", "reach_retry"):
         mode = name.removesuffix("_retry")
         base = EnvSettings.from_params(params, ROOT / "models" / "reward")
         arm = base.arm.model_copy(update={"action_mode": mode})
         settings = EnvSettings(base.scene, base.camera, arm, base.grasp, base.env, base.reward_model,
                                base.reward_runtime)
         env = wrap(make(settings), "rewards15", ROOT / "models" / "representations" / "rewards15")
-        commands = grasp_cycle(params.demo, arm)  # the demo's grasp, lifted to a pose that shows the cube
+        commands = grasp_cycle(params.demo, arm, aim)  # the demo's grasp, lifted to a pose that shows the cube
         pad = base.env.reward_history_pad
         policy = RetryCycle(commands, pad) if name.endswith("_retry") else OpenLoopPolicy(commands, pad=pad)
         start = time.perf_counter()
         try:
-            summary = summarize(evaluate(policy, env, 1, params.evaluation.seed, args.episodes))
+            summary = summarize(evaluate(policy, env, 1, seed, args.episodes))
         finally:
             env.close()
         results["modes"][name] = {**summary, "commands": commands, "seconds": round(time.perf_counter() - start, 1)}
         print(f"{name}: GT success {summary['gt_success_rate']:.3f} {summary['gt_success_ci95']}, predicted "
               f"{summary['predicted_success_rate']:.3f}, disagreement {summary['disagreement_rate']:.3f} "
               f"over {summary['episodes']} episodes", flush=True)
-    write_json(ROOT / "metrics" / "open_loop_ceiling.json", results)
+    suffix = (f"-{args.setting}" if args.setting else "") + ("-validation" if args.validation else "")
+    write_json(ROOT / "metrics" / f"open_loop_ceiling{suffix}.json", results)
 
 
 if __name__ == "__main__":

@@ -313,6 +313,16 @@ class DemonstrationSizes(_Strict):
     critic_steps: int | None = Field(default=None, ge=0, le=1_000_000)
 
 
+class DemonstrationAim(_Strict):
+    """Where the demonstrated grasp closes and what it shows (unset = the demo's grasp, lifted to
+    :data:`pepperlift.demonstrations.SHOW_POSE`). Joint angles in rad, checked against ``arm.ranges``."""
+
+    shoulder_roll: float | None = Field(default=None, ge=-1.56207, le=-0.00872665,
+                                        description="RShoulderRoll of the descent and the close (unset = demo.shoulder_roll)")
+    show_pose: tuple[float, float, float] | None = Field(
+        default=None, description="(RShoulderPitch, RElbowRoll, RShoulderRoll) the lift goes to (unset = SHOW_POSE)")
+
+
 class DemonstrationsConfig(_Strict):
     """Learning from scripted demonstrations (:mod:`pepperlift.demonstrations`); ``episodes: 0`` = off (the paper)."""
 
@@ -325,6 +335,8 @@ class DemonstrationsConfig(_Strict):
                                                             "actor update during training (0 = none)")
     per_representation: dict[str, DemonstrationSizes] = Field(
         description="smaller sizes for the representations whose budgets are cut (pixel learners), when on")
+    aim: DemonstrationAim = Field(default_factory=DemonstrationAim,
+                                  description="where the grasp closes and what it shows (a lever; unset = the demo's)")
 
     def for_representation(self, name: str) -> dict:
         """The sizes ``name`` trains with, as a dict; ``{}`` when demonstrations are off."""
@@ -332,7 +344,8 @@ class DemonstrationsConfig(_Strict):
             return {}
         own = self.per_representation.get(name)
         sizes = own.model_dump(exclude_none=True) if own else {}
-        return {**self.model_dump(exclude={"per_representation"}), **sizes}
+        aim = self.aim.model_dump(mode="json", exclude_none=True)
+        return {**self.model_dump(exclude={"per_representation", "aim"}), **sizes, **({"aim": aim} if aim else {})}
 
 
 class ExtraSeedsConfig(_Strict):

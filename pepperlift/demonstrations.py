@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pepperlift.joints import ARM_JOINTS
+
 #: Where the lift goes (RShoulderPitch, RElbowRoll, RShoulderRoll): straight up from the grasp the hand
 #: hides the cube, and a reward model that sees no cube cannot pay for it (the capture keeps only
 #: success frames where the held cube is visible). This pose turns the held cube into the camera's view.
@@ -33,23 +35,39 @@ DELTA_GRASP = ([[1, 0, 0, 0]] * 2 + [[0, 0, -1, 0]] * 2 + [[-1, 0, 0, 0]] * 4 + 
                + [[0, 1, 0, 0]] * 5 + [[0, 0, 0, 0]])
 
 
-def grasp_angles(demo) -> list[list[float]]:
-    """The demo's grasp as three reach targets (joint angles): descend open, close, lift and show."""
-    pitch, elbow, roll = SHOW_POSE
-    return [[demo.grasp_pitch, demo.elbow_roll, demo.open_hand, demo.shoulder_roll],
-            [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, demo.shoulder_roll],
-            [pitch, elbow, demo.closed_hand, roll]]
+def grasp_angles(demo, aim=None) -> list[list[float]]:
+    """The demo's grasp as three reach targets (joint angles): descend open, close, lift and show.
+
+    ``aim`` (a ``DemonstrationAim``, optional) moves where the grasp closes (its shoulder roll) and the
+    pose it shows the cube in; unset fields keep the demo's values and :data:`SHOW_POSE`.
+    """
+    roll = demo.shoulder_roll if aim is None or aim.shoulder_roll is None else aim.shoulder_roll
+    show = SHOW_POSE if aim is None or aim.show_pose is None else aim.show_pose
+    pitch, elbow, show_roll = show
+    return [[demo.grasp_pitch, demo.elbow_roll, demo.open_hand, roll],
+            [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, roll],
+            [pitch, elbow, demo.closed_hand, show_roll]]
 
 
-def grasp_cycle(demo, arm) -> list[list[float]]:
-    """The grasp as normalised actions in ``arm.action_mode`` (``reach`` or ``delta``); ``arm`` is an ArmConfig."""
+def grasp_cycle(demo, arm, aim=None) -> list[list[float]]:
+    """The grasp as normalised actions in ``arm.action_mode`` (``reach`` or ``delta``); ``arm`` is an
+    ArmConfig, ``aim`` an optional ``DemonstrationAim`` (reach only). A target outside ``arm.ranges`` is an error."""
+    aimed = aim is not None and (aim.shoulder_roll is not None or aim.show_pose is not None)
     if arm.action_mode == "delta":
+        if aimed:
+            raise ValueError("policy.demonstrations.aim needs arm.action_mode reach (the delta grasp is fixed)")
         return [list(map(float, c)) for c in DELTA_GRASP]
     if arm.action_mode != "reach":
         raise ValueError(f"demonstrations need arm.action_mode reach or delta, got {arm.action_mode!r}")
     low, high = map(np.array, arm.bounds())
-    return [[round(float(x), 6) for x in 2.0 * (np.asarray(angles) - low) / (high - low) - 1.0]
-            for angles in grasp_angles(demo)]
+    cycle = []
+    for angles in grasp_angles(demo, aim):
+        outside = [f"{joint} {angle:g} not in [{lo:g}, {hi:g}]"
+                   for joint, angle, lo, hi in zip(ARM_JOINTS, angles, low, high) if not lo <= angle <= hi]
+        if outside:
+            raise ValueError("policy.demonstrations.aim / demo: grasp target outside arm.ranges: " + ", ".join(outside))
+        cycle.append([round(float(x), 6) for x in 2.0 * (np.asarray(angles) - low) / (high - low) - 1.0])
+    return cycle
 
 
 @dataclass

@@ -87,7 +87,8 @@ class TrainSpec:
 
         cfg = params.policy
         demonstrations = cfg.demonstrations.for_representation(representation)
-        cycle = tuple(map(tuple, grasp_cycle(params.demo, params.arm))) if demonstrations else ()
+        cycle = (tuple(map(tuple, grasp_cycle(params.demo, params.arm, cfg.demonstrations.aim)))
+                 if demonstrations else ())
         return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
                    cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads,
                    tuple(env_deviations(params.arm, params.env, representation)), demonstrations, cycle)
@@ -110,6 +111,9 @@ class TrainSpec:
                          f"{d['sigma']:g}, at most half the budget, their steps counted in it): the actor cloned from those the reward model ended "
                          f"({d['bc_steps']} steps), the critic pre-fitted ({d['critic_steps']} updates), cloning "
                          f"loss weight {d['bc_weight']:g} during training")
+            if d.get("aim"):
+                notes.append("the demonstrated grasp re-aimed: " + ", ".join(
+                    f"{k}={v}" for k, v in sorted(d["aim"].items())))
         return notes
 
 

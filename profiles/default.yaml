@@ -210,8 +210,23 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+    reach_pad_demos_aimed:   # the same demonstrations, their grasp aimed on validation resets (docs/ablation.md)
+      arm:
+        action_mode: reach
+        ranges: {RShoulderRoll: [-0.35, -0.00872665]}  # 2.3x finer roll per unit of command (the grasp tolerates ~0.01 rad)
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          bc_weight: 10.0  # the cloning loss keeps the actor on the grasp (at 1, the critic's pull distorts it)
+          aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}  # centred on the jitter; shown to the camera
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40, bc_weight: 0.0}}
-  run: [sb3_defaults, reach_pad_demos]  # the study `dvc repro ablation/dvc.yaml` runs
+  run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed]  # the study `dvc repro ablation/dvc.yaml` runs

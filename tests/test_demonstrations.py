@@ -165,3 +165,48 @@ def test_grid_cells_take_their_representations_demonstration_sizes_and_deviation
     # The rewards15 history padding is a deviation of the rewards15 cells only.
     assert not any("history" in note for note in pixels.deviations())
     assert any("rewards15 history starts filled with 0.5" in note for note in rewards.deviations())
+
+
+def test_an_aim_moves_only_the_grasps_shoulder_roll_and_its_show_pose(smoke_params):
+    from pepperlift.config import DemonstrationAim
+    from pepperlift.demonstrations import SHOW_POSE
+
+    demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach"})
+    assert grasp_cycle(demo, arm, DemonstrationAim()) == grasp_cycle(demo, arm)  # unset = the demo's grasp
+    plain = grasp_angles(demo)
+    assert plain[0][3] == demo.shoulder_roll and plain[2][0::2] == [SHOW_POSE[0], demo.closed_hand]
+    aimed = grasp_angles(demo, DemonstrationAim(shoulder_roll=-0.02, show_pose=(-0.1, 0.6, -0.3)))
+    assert aimed == [[demo.grasp_pitch, demo.elbow_roll, demo.open_hand, -0.02],
+                     [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, -0.02],
+                     [-0.1, 0.6, demo.closed_hand, -0.3]]
+    only_roll = grasp_angles(demo, DemonstrationAim(shoulder_roll=-0.05))
+    assert only_roll[2] == plain[2] and only_roll[0][:3] == plain[0][:3] and only_roll[0][3] == -0.05
+
+
+def test_an_aim_outside_the_arm_ranges_or_in_delta_mode_is_refused(smoke_params):
+    from pepperlift.config import DemonstrationAim
+
+    demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach"})
+    with pytest.raises(ValueError, match=r"RElbowRoll 1.5 not in \[0.00872665, 1.2\]"):
+        grasp_cycle(demo, arm, DemonstrationAim(show_pose=(0.1, 1.5, -0.3)))
+    with pytest.raises(ValueError, match="aim needs arm.action_mode reach"):
+        grasp_cycle(demo, arm.model_copy(update={"action_mode": "delta"}), DemonstrationAim(shoulder_roll=-0.02))
+
+
+def test_an_aim_reaches_the_cell_and_its_deviations_and_is_bounded_by_the_schema(default_raw):
+    import copy
+
+    from pepperlift.config import ConfigError, parse_params
+    from pepperlift.policy import grid_params
+
+    params = parse_params(default_raw)
+    plain = TrainSpec.from_params(grid_params(params, "reach_pad_demos"), "ddpg", "rewards15", 0)
+    aimed = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed"), "ddpg", "rewards15", 0)
+    assert "aim" not in plain.demonstrations and not any("re-aimed" in note for note in plain.deviations())
+    assert aimed.demonstrations["aim"] == {"shoulder_roll": -0.02, "show_pose": [-0.1, 0.6, -0.3]}
+    assert any("re-aimed: shoulder_roll=-0.02" in note for note in aimed.deviations())
+    assert aimed.demo_cycle[1][:3] == plain.demo_cycle[1][:3] and aimed.demo_cycle[1][3] != plain.demo_cycle[1][3]
+    raw = copy.deepcopy(default_raw)
+    raw["policy"]["demonstrations"]["aim"] = {"shoulder_roll": 0.3}
+    with pytest.raises(ConfigError, match=r"policy\.demonstrations\.aim\.shoulder_roll"):
+        parse_params(raw)
