@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt requirements.lock pyproject.toml | cksum | cut -d' ' -f1)
 PYTEST_ARGS ?= --durations=25
 
-.PHONY: setup venv meshes repro test bench profile clean-venv
+.PHONY: setup venv meshes repro test test-scaleout bench profile clean-venv
 
 setup: venv meshes
 
@@ -31,7 +31,12 @@ repro: setup
 # file each at a time: the smoke pipeline checks (tests/test_pipeline.py, scheduled first) on one core,
 # the unit tests beside them on the other.
 test: setup
-	$(PY) -m pytest -n 2 --dist loadfile $(PYTEST_ARGS); rc=$$?; \
+	$(PY) -m pytest -n 2 --dist loadfile -m "not scaleout" $(PYTEST_ARGS); rc=$$?; \
+	if [ $$rc -eq 5 ]; then echo "pytest collected no tests" >&2; exit 1; fi; exit $$rc
+
+# The smoke pipeline through a local Ray cluster against a sequential `dvc repro` (two smoke pipelines).
+test-scaleout: setup
+	$(PY) -m pytest -m scaleout $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 bench: setup

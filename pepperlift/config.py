@@ -499,6 +499,8 @@ class Params(_Strict):
         if self.policy.demonstrations.episodes > 0 and self.arm.action_mode not in ("reach", "delta"):
             raise ValueError("policy.demonstrations: the scripted grasp is written for arm.action_mode reach or "
                              f"delta, got {self.arm.action_mode!r}; set demonstrations.episodes to 0 or change the mode")
+        if self.policy.demonstrations.episodes > 0:
+            self._aim_within_ranges()
         if self.ablation.validation_seed == self.evaluation.seed:
             raise ValueError("ablation.validation_seed: must differ from evaluation.seed (test seeds stay unseen)")
         for name in self.evaluation.filmstrip_representations:
@@ -506,6 +508,23 @@ class Params(_Strict):
                 raise ValueError(f"evaluation.filmstrip_representations: {name!r} is not trained "
                                  f"(policy.representations = {list(self.policy.representations)})")
         return self
+
+
+    def _aim_within_ranges(self) -> None:
+        """ValueError naming each aimed joint angle that ``arm.ranges`` cannot command (or a mode without aim)."""
+        aim = self.policy.demonstrations.aim
+        named = [] if aim.shoulder_roll is None else [("shoulder_roll", "RShoulderRoll", aim.shoulder_roll)]
+        if aim.show_pose is not None:
+            named += [("show_pose", joint, angle)
+                      for joint, angle in zip(("RShoulderPitch", "RElbowRoll", "RShoulderRoll"), aim.show_pose)]
+        if named and self.arm.action_mode != "reach":
+            raise ValueError(f"policy.demonstrations.aim: needs arm.action_mode reach (the {self.arm.action_mode} "
+                             "grasp is fixed)")
+        bounds = {joint: (min(pair), max(pair)) for joint, pair in self.arm.ranges.items()}
+        outside = [f"{field} {joint} {angle:g} not in [{bounds[joint][0]:g}, {bounds[joint][1]:g}]"
+                   for field, joint, angle in named if not bounds[joint][0] <= angle <= bounds[joint][1]]
+        if outside:
+            raise ValueError("policy.demonstrations.aim: outside arm.ranges: " + ", ".join(outside))
 
 
 def apply_overrides(raw: dict, overrides: dict) -> dict:
@@ -538,14 +557,16 @@ def _describe(error: ValidationError, source: str) -> str:
 
 
 def with_setting(params: Params, name: str) -> Params:
-    """``params`` with the lever setting ``ablation.settings[name]`` merged over them (validated again)."""
+    """``params`` with the lever setting ``ablation.settings[name]`` merged over them (validated again), and
+    ``policy.setting`` naming it."""
     if name not in params.ablation.settings:
         raise ConfigError(f"ablation.settings: no setting {name!r}; choose one of {sorted(params.ablation.settings)}")
     overrides = params.ablation.settings[name]
-    if not overrides:
+    if not overrides and params.policy.setting == name:
         return params
-    return parse_params(apply_overrides(params.model_dump(mode="json"), overrides),
-                        source=f"params.yaml + ablation.settings.{name}")
+    merged = apply_overrides(params.model_dump(mode="json"), overrides)
+    merged["policy"]["setting"] = name
+    return parse_params(merged, source=f"params.yaml + ablation.settings.{name}")
 
 
 def parse_params(raw: Any, source: str = "params.yaml") -> Params:

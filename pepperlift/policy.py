@@ -89,9 +89,14 @@ class TrainSpec:
         demonstrations = cfg.demonstrations.for_representation(representation)
         cycle = (tuple(map(tuple, grasp_cycle(params.demo, params.arm, cfg.demonstrations.aim)))
                  if demonstrations else ())
+        notes = env_deviations(params.arm, params.env, representation)
+        ranges = params.ablation.settings[cfg.setting].get("arm", {}).get("ranges", {})
+        if ranges:
+            spans = [f"{joint} [{params.arm.ranges[joint][0]:g}, {params.arm.ranges[joint][1]:g}] rad"
+                     for joint in sorted(ranges)]
+            notes.append(f"arm.ranges set by setting {cfg.setting} (commands -1..1 span them): " + ", ".join(spans))
         return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
-                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads,
-                   tuple(env_deviations(params.arm, params.env, representation)), demonstrations, cycle)
+                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle)
 
     @property
     def name(self) -> str:

@@ -17,6 +17,7 @@ classifier:
   epochs: [2]
   batch_sizes: [8, 16]
 reward:
+  threads: 1
   latency_repeats: 20
   curve_frames_per_phase: 2
 mining:
@@ -31,6 +32,10 @@ representations:
     max_images: 100
 policy:
   setting: sb3_defaults   # the quick path; tests train the demonstrations path directly
+  # One pixel size through DVC (the 320x240 and 160x120 cells are the same wrapper at other sizes; each
+  # representation's own checks are in tests/test_env.py).
+  representations: [pixels_80x60, embeddings, pca50, rewards15]
+  torch_threads: 1          # tests run two workers on two cores: one thread each
   extra_seeds: {representations: [], seeds: []}
   timesteps:                # pixel cells: 10-30 updates after learning_starts (a 320x240 update takes ~1 s)
     pixels_320x240: 60

@@ -27,13 +27,12 @@ def _read_csv(path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
-def _curves(specs, folder: str, name: str, x: str) -> dict:
-    """representation -> "<algo> s<seed>" -> [(x, episode reward)] from each cell's CSV."""
+def _curves(specs, csv_of, x: str) -> dict:
+    """representation -> "<algo> s<seed>" -> [(x, episode reward)] from each cell's CSV (``csv_of(spec)``)."""
     curves: dict = {}
     for spec in specs:
-        path = ROOT / folder / (f"{spec.name}/{name}" if name else f"{spec.name}.csv")
         curves.setdefault(spec.representation, {})[f"{spec.algorithm} s{spec.seed}"] = [
-            (int(row[x]), float(row["reward"])) for row in _read_csv(path)]
+            (int(row[x]), float(row["reward"])) for row in _read_csv(csv_of(spec))]
     return curves
 
 
@@ -77,10 +76,11 @@ def main() -> None:
         fail(f"cannot read an evaluation: {error}")
     cells = aggregate(evaluations, cfg.algorithms, cfg.representations)
 
-    curves_plot(_curves(specs, "models/policies", "episodes.csv", "timesteps"), cfg.representations,
-                OUT / "training_curves.png", "Training: episode reward", "timesteps")
-    curves_plot(_curves(specs, "reports/eval", "", "episode"), cfg.representations, OUT / "test_curves.png",
-                "Testing (deterministic actions): episode reward", "test episode")
+    curves_plot(_curves(specs, lambda spec: ROOT / "models" / "policies" / spec.name / "episodes.csv", "timesteps"),
+                cfg.representations, OUT / "training_curves.png", "Training: episode reward", "timesteps")
+    curves_plot(_curves(specs, lambda spec: ROOT / "reports" / "eval" / f"{spec.name}.csv", "episode"),
+                cfg.representations, OUT / "test_curves.png", "Testing (deterministic actions): episode reward",
+                "test episode")
     success_plot(cells, cfg.algorithms, cfg.representations, OUT / "success_by_representation.png")
     atomic_write_bytes(OUT / "success_by_representation.csv", success_csv(cells))
 

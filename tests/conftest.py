@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One core per worker (`make test` runs two on two cores): BLAS, OpenMP (torch) and TensorFlow
+    # thread pools of this worker and of the stages it starts stay at one thread. Two workers with two
+    # threads each spin against each other (a TD3 update took 10x longer). Set before any of them loads.
+    for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                  "TF_NUM_INTRAOP_THREADS", "TF_NUM_INTEROP_THREADS"):
+        os.environ.setdefault(_name, "1")
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "stages"))
@@ -27,6 +36,23 @@ def default_signals() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def smoke_copy(root: Path) -> Path:
+    """A fresh copy of the repository at ``root`` (its tracked and unignored files), switched to the smoke
+    profile and committed: what a user's clone would be, with no outputs yet."""
+    import shutil
+    import subprocess
+
+    from pepperlift.grid import worktree_files
+
+    for name in worktree_files(ROOT):
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / name, root / name)
+    for command in (["git", "init", "-q"], [sys.executable, "stages/use_profile.py", "smoke"], ["git", "add", "-A"],
+                    ["git", "-c", "user.name=ci", "-c", "user.email=ci@localhost", "commit", "-q", "-m", "smoke copy"]):
+        subprocess.run(command, cwd=root, check=True, capture_output=True, stdin=subprocess.DEVNULL)
+    return root
 
 
 def profile_params(name: str) -> Params:

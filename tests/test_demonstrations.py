@@ -206,7 +206,16 @@ def test_an_aim_reaches_the_cell_and_its_deviations_and_is_bounded_by_the_schema
     assert aimed.demonstrations["aim"] == {"shoulder_roll": -0.02, "show_pose": [-0.1, 0.6, -0.3]}
     assert any("re-aimed: shoulder_roll=-0.02" in note for note in aimed.deviations())
     assert aimed.demo_cycle[1][:3] == plain.demo_cycle[1][:3] and aimed.demo_cycle[1][3] != plain.demo_cycle[1][3]
+    assert not any("arm.ranges" in note for note in plain.deviations())
+    assert ("arm.ranges set by setting reach_pad_demos_aimed (commands -1..1 span them): "
+            "RShoulderRoll [-0.35, -0.00872665] rad") in aimed.deviations()
     raw = copy.deepcopy(default_raw)
     raw["policy"]["demonstrations"]["aim"] = {"shoulder_roll": 0.3}
     with pytest.raises(ConfigError, match=r"policy\.demonstrations\.aim\.shoulder_roll"):
         parse_params(raw)
+    raw = copy.deepcopy(default_raw)
+    raw["ablation"]["settings"]["reach_pad_demos_aimed"]["policy"]["demonstrations"]["aim"]["shoulder_roll"] = -0.5
+    with pytest.raises(ConfigError, match=r"ablation\.settings\.reach_pad_demos_aimed: .*policy\.demonstrations\.aim: "
+                                          r"outside arm\.ranges: shoulder_roll RShoulderRoll -0\.5 not in "
+                                          r"\[-0\.35, -0\.00872665\]"):
+        grid_params(parse_params(raw), "reach_pad_demos_aimed")

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import ROOT, default_signals
+from conftest import ROOT, default_signals, smoke_copy
 
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
@@ -136,17 +136,7 @@ def edited(root: Path, changes: dict):
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
     """A fresh copy of the repository (tracked and unignored files), on the smoke profile, reproduced."""
-    root = tmp_path_factory.mktemp("pipeline") / "repo"
-    files = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
-                           capture_output=True, check=True).stdout.decode().split("\0")
-    for name in filter(None, files):
-        if (ROOT / name).is_file():
-            (root / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / name, root / name)
-    run(root, "git", "init", "-q")
-    run(root, sys.executable, "stages/use_profile.py", "smoke")
-    run(root, "git", "add", "-A")
-    run(root, "git", "-c", "user.name=ci", "-c", "user.email=ci@localhost", "commit", "-q", "-m", "smoke copy")
+    root = smoke_copy(tmp_path_factory.mktemp("pipeline") / "repo")
     start = time.perf_counter()
     first = dvc(root, "repro")
     print(f"\nfull smoke `dvc repro`: {time.perf_counter() - start:.0f} s", file=sys.stderr)

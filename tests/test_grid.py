@@ -1,0 +1,226 @@
+"""The Ray scale-out (pepperlift.grid) on a small DVC project: same lock and metrics as `dvc repro`,
+two nodes, a killed worker retried, a failing stage stopping only its dependents, bad input refused."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pepperlift import grid
+
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
+
+A = "import yaml; p = yaml.safe_load(open('params.yaml')); open('a.txt', 'w').write(str(p['n']))\n"
+B = """import os, sys, time, yaml
+i, p = int(sys.argv[1]), yaml.safe_load(open('params.yaml'))
+if i in p['fail']:
+    sys.exit(f'b{i}: told to fail')
+if p['marks']:  # the kill check: record this attempt, and make the first one last
+    with open(os.path.join(p['marks'], f'b{i}'), 'a') as marks:
+        marks.write(f'{os.getpid()}\\n')
+    if len(open(os.path.join(p['marks'], f'b{i}')).read().split()) == 1 and i == 1:
+        time.sleep(120)
+time.sleep(p['sleep'])
+open(f'b{i}.txt', 'w').write(open('a.txt').read() * i)
+"""
+D = """import json, os
+text = open('b1.txt').read() + open('b2.txt').read()
+json.dump({'len': len(text)}, open('m.json', 'w'))
+os.makedirs('report', exist_ok=True)
+open('report/summary.txt', 'w').write(text)
+"""
+C = "open('c.txt', 'w').write(open('a.txt').read()[::-1])\n"
+DVC_YAML = """stages:
+  a:
+    cmd: python a.py
+    deps: [a.py]
+    params: [n]
+    outs: [a.txt]
+  b:
+    foreach: [1, 2]
+    do:
+      cmd: python b.py ${item}
+      deps: [a.txt, b.py]
+      params: [fail, sleep]
+      outs: ["b${item}.txt"]
+  c:
+    cmd: python c.py
+    deps: [a.txt, c.py]
+    outs: [c.txt]
+  d:
+    cmd: python d.py
+    deps: [b1.txt, b2.txt, d.py]
+    metrics: [{m.json: {cache: false}}]
+    outs: [{report: {cache: false}}]
+"""
+
+
+def sh(root: Path, *args: str) -> subprocess.CompletedProcess:
+    result = subprocess.run(list(args), cwd=root, env=ENV, capture_output=True, text=True, stdin=subprocess.DEVNULL)
+    assert result.returncode == 0, f"{args}: {result.stdout}\n{result.stderr}"
+    return result
+
+
+def make_project(root: Path, **params) -> Path:
+    root.mkdir(parents=True)
+    for name, text in {"a.py": A, "b.py": B, "c.py": C, "d.py": D, "dvc.yaml": DVC_YAML}.items():
+        (root / name).write_text(text)
+    (root / "params.yaml").write_text(yaml.safe_dump({"n": 3, "fail": [], "sleep": 0, "marks": "", **params}))
+    sh(root, "git", "init", "-q")
+    sh(root, str(BIN / "dvc"), "init", "-q")
+    sh(root, "git", "add", "-A")
+    sh(root, "git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "toy")
+    return root
+
+
+def lock(root: Path) -> dict:
+    return yaml.safe_load((root / "dvc.lock").read_text())
+
+
+def up_to_date(root: Path) -> bool:
+    return "up to date" in sh(root, str(BIN / "dvc"), "status").stdout
+
+
+@pytest.fixture(autouse=True)
+def _no_ray_left():
+    yield
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+
+
+def test_pipeline_lists_dvcs_graph_upstream_first_with_the_outputs_by_kind(tmp_path):
+    stages = grid.pipeline(make_project(tmp_path / "toy"))
+    order = list(stages)
+    assert sorted(order) == ["a", "b@1", "b@2", "c", "d"]
+    assert all(order.index(up) < order.index(name) for name, stage in stages.items() for up in stage.upstream)
+    assert stages["d"].upstream == ("b@1", "b@2") and stages["b@2"].upstream == ("a",)
+    assert stages["d"].cached_outs == () and set(stages["d"].small_outs) == {"m.json", "report"}
+    assert stages["a"].cached_outs == ("a.txt",) and stages["a"].lockfile == "dvc.lock"
+
+
+def test_grid_run_records_what_a_sequential_repro_records(tmp_path):
+    sequential, distributed = make_project(tmp_path / "seq"), make_project(tmp_path / "grid")
+    sh(sequential, str(BIN / "dvc"), "repro")
+    outcome = grid.run(distributed, log=lambda line: None)
+    assert outcome.ok and set(outcome.state.values()) == {"ran"}
+    assert lock(distributed) == lock(sequential)
+    assert (distributed / "m.json").read_bytes() == (sequential / "m.json").read_bytes() == b'{"len": 3}'
+    assert (distributed / "report" / "summary.txt").read_text() == "333"
+    assert up_to_date(distributed)
+    assert "Running stage" not in sh(distributed, str(BIN / "dvc"), "repro").stdout
+    # A changed param re-runs the stages that read it, as `dvc repro` does; their outputs are the same as
+    # before, so what depends on them stays up to date.
+    params = yaml.safe_load((distributed / "params.yaml").read_text())
+    (distributed / "params.yaml").write_text(yaml.safe_dump({**params, "sleep": 0.1}))
+    again = grid.run(distributed, log=lambda line: None)
+    assert again.state == {"a": "up to date", "b@1": "ran", "b@2": "ran", "c": "up to date", "d": "up to date"}
+    assert lock(distributed)["stages"]["b@1"]["params"]["params.yaml"]["sleep"] == 0.1
+    assert up_to_date(distributed)
+
+
+def test_two_nodes_each_run_cells_in_their_own_workspace_folders(tmp_path):
+    from ray.cluster_utils import Cluster
+
+    root = make_project(tmp_path / "toy", sleep=3)
+    folders = {name: tmp_path / f"workspaces-{name}" for name in ("head", "worker")}
+    cluster = Cluster(initialize_head=True, head_node_args={
+        "num_cpus": 1, "env_vars": {"PEPPERLIFT_GRID_WORKSPACES": str(folders["head"])}})
+    try:
+        cluster.add_node(num_cpus=1, env_vars={"PEPPERLIFT_GRID_WORKSPACES": str(folders["worker"])})
+        cluster.wait_for_nodes()
+        outcome = grid.run(root, address=cluster.address, log=lambda line: None)
+    finally:
+        cluster.shutdown()
+    assert outcome.ok
+    nodes = {run["node"] for run in outcome.runs.values()}
+    assert len(nodes) == 2, outcome.runs  # b@1 and b@2 run at once, one on each node
+    used = {Path(run["workspace"]).parent.parent for run in outcome.runs.values()}
+    assert used == set(folders.values())
+    assert all(not any(folder.glob("pepperlift-grid/*")) for folder in folders.values())  # workspaces removed
+    assert up_to_date(root)
+
+
+def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
+    import psutil
+
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    root = make_project(tmp_path / "toy", marks=str(marks))
+    result: dict = {}
+    runner = threading.Thread(target=lambda: result.update(outcome=grid.run(root, log=lambda line: None)))
+    runner.start()
+    deadline = time.monotonic() + 300
+    while not (marks / "b1").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    first_pid = int((marks / "b1").read_text().split()[0])
+    worker = next(p for p in psutil.Process(first_pid).parents() if "ray::run_stage" in " ".join(p.cmdline()))
+    os.kill(worker.pid, signal.SIGKILL)
+    runner.join(timeout=600)
+    outcome = result["outcome"]
+    assert outcome.ok and outcome.state["b@1"] == "ran", outcome.errors
+    assert len((marks / "b1").read_text().split()) == 2  # killed once, then run again
+    assert not psutil.pid_exists(first_pid) or psutil.Process(first_pid).status() == psutil.STATUS_ZOMBIE
+    assert (root / "b1.txt").read_text() == "3" and up_to_date(root)
+
+
+def test_a_failing_cell_stops_only_its_dependents_and_the_command_exits_non_zero(tmp_path):
+    root = make_project(tmp_path / "toy", fail=[2])
+    result = subprocess.run([sys.executable, "-m", "pepperlift.grid", "run"], cwd=root, env=ENV,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "failed: b@2" in result.stderr and "b2: told to fail" in result.stderr
+    assert set(lock(root)["stages"]) == {"a", "b@1", "c"}  # what finished keeps its results
+    assert not (root / "b2.txt").exists() and not (root / "m.json").exists()
+    status = sh(root, str(BIN / "dvc"), "status").stdout
+    assert "b@2:" in status and "d:" in status and "b@1:" not in status and "c:" not in status
+
+
+def test_bad_input_is_refused_before_anything_runs(tmp_path):
+    import ray
+
+    root = make_project(tmp_path / "toy")
+    with pytest.raises(grid.GridError, match="--remote: no DVC remote named 'nowhere'"):
+        grid.run(root, remote="nowhere")
+    start = time.monotonic()
+    with pytest.raises(grid.GridError, match="--address: cannot reach the Ray cluster at 127.0.0.1:9"):
+        grid.run(root, address="127.0.0.1:9")
+    assert time.monotonic() - start < 30
+    with pytest.raises(grid.GridError, match="--dvcfile: no other/dvc.yaml"):
+        grid.run(root, dvcfile="other/dvc.yaml")
+    assert not ray.is_initialized() and not (root / "dvc.lock").exists()
+    assert not (root / grid.LOCAL_REMOTE).exists() and not (root / ".dvc" / "config.local").exists()
+    start = time.monotonic()
+    cli = subprocess.run([sys.executable, "-m", "pepperlift.grid", "run", "--address", "10.255.255.1:6379"],
+                         cwd=root, env=ENV, capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 2, cli.stderr
+    assert re.search(r"error: --address: (cannot reach the|no) Ray cluster .*10\.255\.255\.1:6379", cli.stderr), \
+        cli.stderr
+    assert time.monotonic() - start < 30
+    shutil.rmtree(root)
+
+
+def test_policy_cells_ask_for_their_cores_capped_at_the_largest_node(smoke_params):
+    def stage(key: str) -> grid.Stage:
+        return grid.Stage(key, "dvc.yaml", key, (), (), ())
+
+    params = smoke_params.model_copy(update={"policy": smoke_params.policy.model_copy(
+        update={"n_envs": 3, "torch_threads": 2})})
+    options = grid.policy_resources(params, [{"CPU": 16.0}, {"CPU": 2.0}])
+    assert options(stage("train_policy@ddpg-pixels_80x60-0")) == {"num_cpus": 3.0}
+    assert options(stage("capture")) == {"num_cpus": float(params.capture.workers)}
+    assert options(stage("report")) == {"num_cpus": 1.0}
+    assert grid.policy_resources(params, [{"CPU": 2.0}])(stage("train_policy@td3-rewards15-0")) == {"num_cpus": 2.0}
