@@ -116,10 +116,23 @@ class Outcome:
         return not any(s in ("failed", "blocked") for s in self.state.values())
 
 
-def _env() -> dict[str, str]:
-    """The environment of every DVC call: this interpreter's bin first (stage commands call ``python``)."""
+#: Thread-pool sizes that change floating-point results (BLAS, OpenMP): a task runs its stage with the
+#: driver's values, not Ray's (Ray sets OMP_NUM_THREADS to a task's CPUs), so it computes what `dvc repro` does.
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "TF_NUM_INTRAOP_THREADS",
+               "TF_NUM_INTEROP_THREADS")
+
+
+def _env(threads: dict[str, str | None] | None = None) -> dict[str, str]:
+    """The environment of every DVC call: this interpreter's bin first (stage commands call ``python``);
+    ``threads`` (name -> value, None = unset) as the driver had them."""
     bin_dir = str(Path(sys.executable).parent)
-    return {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"}
+    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"}
+    for name, value in (threads or {}).items():
+        if value is None:
+            env.pop(name, None)
+        else:
+            env[name] = value
+    return env
 
 
 def _dvc_bin() -> str:
@@ -233,10 +246,10 @@ def _die_with_parent() -> None:
     ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
-def _guarded(command: list[str], cwd: Path) -> subprocess.CompletedProcess:
+def _guarded(command: list[str], cwd: Path, threads: dict | None = None) -> subprocess.CompletedProcess:
     """``command`` in its own process group, killed with it if this worker dies mid-run."""
-    return subprocess.run([sys.executable, "-c", _GUARD, *command], cwd=cwd, env=_env(), stdin=subprocess.DEVNULL,
-                          capture_output=True, text=True, preexec_fn=_die_with_parent)
+    return subprocess.run([sys.executable, "-c", _GUARD, *command], cwd=cwd, env=_env(threads),
+                          stdin=subprocess.DEVNULL, capture_output=True, text=True, preexec_fn=_die_with_parent)
 
 
 def _read_outs(root: Path, outs: tuple[str, ...]) -> dict[str, bytes]:
@@ -250,7 +263,8 @@ def _read_outs(root: Path, outs: tuple[str, ...]) -> dict[str, bytes]:
     return files
 
 
-def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | None = None) -> dict:
+def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | None = None,
+              threads: dict | None = None) -> dict:
     """Run one stage in a fresh workspace (the body of the Ray task); its lock entry and small outputs."""
     started = time.perf_counter()
     base = Path(workspaces or os.environ.get("PEPPERLIFT_GRID_WORKSPACES") or tempfile.gettempdir()) / "pepperlift-grid"
@@ -260,7 +274,10 @@ def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | No
     try:
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
             tar.extractall(workspace, filter="data")
-        subprocess.run(["git", "init", "-q"], cwd=workspace, check=True)
+        for command in (["git", "init", "-q"], ["git", "add", "-A"],  # a commit: stages may read the revision
+                        ["git", "-c", "user.name=grid", "-c", "user.email=grid@localhost", "commit", "-q",
+                         "--no-verify", "-m", f"grid workspace for {stage.name}"]):
+            subprocess.run(command, cwd=workspace, check=True, capture_output=True)
         if remote.url is not None:
             dvc(workspace, "remote", "add", "--local", "--force", remote.name, remote.url)
         seconds["workspace"] = time.perf_counter() - started
@@ -269,7 +286,7 @@ def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | No
             dvc(workspace, "pull", "--remote", remote.name, *stage.upstream)
         seconds["pull"] = time.perf_counter() - mark
         mark = time.perf_counter()
-        result = _guarded([_dvc_bin(), "repro", "--single-item", stage.name], workspace)
+        result = _guarded([_dvc_bin(), "repro", "--single-item", stage.name], workspace, threads)
         seconds["repro"] = time.perf_counter() - mark
         output = (result.stdout + result.stderr)[-4000:]
         if result.returncode != 0:
@@ -398,7 +415,7 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
                 archive = archive or ray.put(snapshot(root))
                 ref = task.options(max_retries=max_retries, retry_exceptions=[StageKilled],
                                    **(resources(stage) if resources else {"num_cpus": 1})).remote(
-                    archive, stage, chosen, workspaces)
+                    archive, stage, chosen, workspaces, {name: os.environ.get(name) for name in THREAD_VARS})
                 running[ref] = stage.name
                 log(f"grid: {stage.name} submitted")
             if not running:
