@@ -12,8 +12,9 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     # One core per worker (`make test` runs two on two cores): BLAS, OpenMP (torch) and TensorFlow
     # thread pools of this worker and of the stages it starts stay at one thread. Two workers with two
     # threads each spin against each other (a TD3 update took 10x longer). Set before any of them loads.
-    for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                  "TF_NUM_INTRAOP_THREADS", "TF_NUM_INTEROP_THREADS"):
+    from pepperlift.grid import THREAD_VARS  # stdlib and yaml only: nothing with a thread pool loads
+
+    for _name in THREAD_VARS:
         os.environ.setdefault(_name, "1")
 
 ROOT = Path(__file__).resolve().parent.parent
