@@ -12,10 +12,12 @@ setup: venv meshes
 
 venv: $(STAMP)
 
+# --no-compile: Python byte-compiles each module when it is first imported, instead of pip compiling all
+# of the ~19 000 .py files of the pinned packages at install time.
 $(STAMP): requirements.txt requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip==25.3
-	$(PY) -m pip install --quiet -r requirements.txt -c requirements.lock
+	$(PY) -m pip install --quiet --no-compile -r requirements.txt -c requirements.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	rm -f $(VENV)/.installed-*
 	touch $@

@@ -78,6 +78,7 @@ stages:
       - models/reward
     params:
       - ablation
+      - policy.setting
     outs:
       - metrics/ablation.json:
           cache: false

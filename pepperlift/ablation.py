@@ -60,7 +60,9 @@ def _pct(stats: dict) -> str:
 
 
 def markdown(rows: dict, chosen: str, representation: str, timesteps: int, validation_seed: int,
-             missing: list[str] = ()) -> str:
+             missing: list[str] = (), trained: str | None = None) -> str:
+    """The report; ``trained`` is the setting the main pipeline trains (``policy.setting``), named beside
+    the chosen one."""
     lines = [
         "# Ablation: what makes the reward-state policy lift the cube",
         "",
@@ -80,6 +82,10 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
                      f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | {firsts} | "
                      f"{row['train_seconds']['mean']:.0f} | `{row['overrides'] or 'SB3 defaults, paper protocol'}` |")
     lines += ["", f"Chosen on validation GT success (mean over algorithms and seeds): **{chosen}**.", ""]
+    if trained is not None:
+        lines += [f"The main pipeline trains `policy.setting` **{trained}**" + (
+            "." if trained == chosen else f", not the chosen setting: its figures are for {trained} until the "
+            f"profile names {chosen} and `dvc repro` re-runs the grid.") , ""]
     if missing:
         lines += [f"Not run yet ({len(missing)} cells, left out of the rows above): " + ", ".join(missing) + ".", ""]
     return "\n".join(lines)

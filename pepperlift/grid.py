@@ -263,13 +263,32 @@ def _read_outs(root: Path, outs: tuple[str, ...]) -> dict[str, bytes]:
     return files
 
 
+def sweep(base: Path) -> list[Path]:
+    """Delete the workspaces in ``base`` whose task process is gone (a worker killed mid-stage cannot delete
+    its own; each workspace's name carries its process id); the deleted folders."""
+    removed = []
+    for folder in base.iterdir():
+        match = re.search(r"-p(\d+)-[a-z0-9_]+$", folder.name)
+        if match is None or not folder.is_dir():
+            continue
+        try:
+            os.kill(int(match.group(1)), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+        except PermissionError:  # alive, another user's
+            pass
+    return removed
+
+
 def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | None = None,
               threads: dict | None = None) -> dict:
     """Run one stage in a fresh workspace (the body of the Ray task); its lock entry and small outputs."""
     started = time.perf_counter()
     base = Path(workspaces or os.environ.get("PEPPERLIFT_GRID_WORKSPACES") or tempfile.gettempdir()) / "pepperlift-grid"
     base.mkdir(parents=True, exist_ok=True)
-    workspace = Path(tempfile.mkdtemp(prefix=re.sub(r"[^\w.-]", "_", stage.name) + "-", dir=base))
+    sweep(base)
+    workspace = Path(tempfile.mkdtemp(prefix=re.sub(r"[^\w.-]", "_", stage.name) + f"-p{os.getpid()}-", dir=base))
     seconds = {}
     try:
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:

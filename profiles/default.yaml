@@ -225,8 +225,25 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+    reach_pad_demos_aimed_pitch:  # the aimed setting with the show pitch at its range's edge (DDPG's drift clipped)
+      arm:
+        action_mode: reach
+        ranges:
+          RShoulderPitch: [-0.1, 1.2]  # the show pitch -0.1 is command -1: a drift past it is clipped (at -0.2 a third of the lifts go unseen)
+          RShoulderRoll: [-0.35, -0.00872665]
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          bc_weight: 10.0
+          aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40, bc_weight: 0.0}}
-  run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed]  # the study `dvc repro ablation/dvc.yaml` runs
+  run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch]  # the study `dvc repro ablation/dvc.yaml` runs

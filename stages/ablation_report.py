@@ -11,7 +11,8 @@ from pepperlift.io import atomic_write_bytes, write_json
 
 
 def main() -> None:
-    cfg = load_params().ablation
+    params = load_params()
+    cfg = params.ablation
     names = [f"{s}-{a}-{cfg.representation}-s{seed}" for s in cfg.run for a in cfg.algorithms for seed in cfg.seeds]
     paths = {name: ROOT / "metrics" / "ablation" / f"{name}.json" for name in names}
     missing = [name for name, path in paths.items() if not path.exists()]
@@ -28,8 +29,10 @@ def main() -> None:
     reward_model = json.loads((ROOT / "models" / "reward" / "manifest.json").read_text())["chosen"]
     write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
                                                    "validation_seed": cfg.validation_seed, "chosen": chosen,
-                                                   "reward_model": reward_model, "rows": rows, "missing": missing})
-    text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed, missing)
+                                                   "trained": params.policy.setting, "reward_model": reward_model,
+                                                   "rows": rows, "missing": missing})
+    text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed, missing,
+                    trained=params.policy.setting)
     text += (f"Reward model of every cell: {reward_model['config']}, round {reward_model.get('round', 1)} "
              f"({reward_model.get('mined_frames', 0)} mined hard frames).\n")
     atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())

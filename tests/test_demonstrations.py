@@ -209,6 +209,12 @@ def test_an_aim_reaches_the_cell_and_its_deviations_and_is_bounded_by_the_schema
     assert not any("arm.ranges" in note for note in plain.deviations())
     assert ("arm.ranges set by setting reach_pad_demos_aimed (commands -1..1 span them): "
             "RShoulderRoll [-0.35, -0.00872665] rad") in aimed.deviations()
+    # The pitch setting puts the show pitch at its range's edge: the shown pose is command -1, the rest unchanged.
+    edge = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed_pitch"), "ddpg", "rewards15", 0)
+    assert edge.demo_cycle[2][0] == -1.0 and aimed.demo_cycle[2][0] > -1.0
+    assert [step[1:] for step in edge.demo_cycle] == [step[1:] for step in aimed.demo_cycle]
+    assert ("arm.ranges set by setting reach_pad_demos_aimed_pitch (commands -1..1 span them): "
+            "RShoulderPitch [-0.1, 1.2] rad, RShoulderRoll [-0.35, -0.00872665] rad") in edge.deviations()
     raw = copy.deepcopy(default_raw)
     raw["policy"]["demonstrations"]["aim"] = {"shoulder_roll": 0.3}
     with pytest.raises(ConfigError, match=r"policy\.demonstrations\.aim\.shoulder_roll"):

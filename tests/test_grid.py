@@ -8,8 +8,10 @@ import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -132,22 +134,57 @@ def test_grid_run_records_what_a_sequential_repro_records(tmp_path):
     assert up_to_date(distributed)
 
 
-def test_two_nodes_each_run_cells_in_their_own_workspace_folders(tmp_path):
-    from ray.cluster_utils import Cluster
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
 
+
+def ray_node(tmp: Path, name: str, workspaces: Path, *args: str) -> subprocess.Popen:
+    """One Ray node, as a user starts it: ``ray start --block`` with its own temp dir (short: Ray's socket
+    paths must fit in 107 bytes), workspace folder and one CPU; stopped by terminating the process."""
+    temp = Path(tempfile.mkdtemp(prefix=f"ray-{name}-", dir="/tmp"))
+    (tmp / "ray-temp-dirs").open("a").write(f"{temp}\n")
+    env = {**ENV, "PEPPERLIFT_GRID_WORKSPACES": str(workspaces)}
+    command = [str(BIN / "ray"), "start", "--block", "--num-cpus", "1", "--node-ip-address", "127.0.0.1",
+               "--temp-dir", str(temp), *args]
+    return subprocess.Popen(command, env=env, stdout=(tmp / f"{name}.log").open("w"), stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def wait_for_nodes(address: str, count: int, timeout: float = 120) -> None:
+    import ray
+
+    deadline = time.monotonic() + timeout
+    ray.init(address=address, logging_level="ERROR")
+    try:
+        while sum(node["Alive"] for node in ray.nodes()) < count:
+            assert time.monotonic() < deadline, f"{count} Ray nodes not up within {timeout} s: {ray.nodes()}"
+            time.sleep(0.5)
+    finally:
+        ray.shutdown()
+
+
+def test_two_nodes_each_run_cells_in_their_own_workspace_folders(tmp_path):
     root = make_project(tmp_path / "toy", sleep=3)
     folders = {name: tmp_path / f"workspaces-{name}" for name in ("head", "worker")}
-    cluster = Cluster(initialize_head=True, head_node_args={
-        "num_cpus": 1, "env_vars": {"PEPPERLIFT_GRID_WORKSPACES": str(folders["head"])}})
+    port = free_port()
+    address = f"127.0.0.1:{port}"
+    nodes = [ray_node(tmp_path, "head", folders["head"], "--head", "--port", str(port),
+                      "--include-dashboard", "false", "--ray-client-server-port", str(free_port()))]
     try:
-        cluster.add_node(num_cpus=1, env_vars={"PEPPERLIFT_GRID_WORKSPACES": str(folders["worker"])})
-        cluster.wait_for_nodes()
-        outcome = grid.run(root, address=cluster.address, log=lambda line: None)
+        nodes.append(ray_node(tmp_path, "worker", folders["worker"], "--address", address))
+        wait_for_nodes(address, 2)
+        outcome = grid.run(root, address=address, log=lambda line: None)
     finally:
-        cluster.shutdown()
+        for node in reversed(nodes):
+            os.killpg(node.pid, signal.SIGTERM)
+            node.wait(timeout=60)
+        for temp in (tmp_path / "ray-temp-dirs").read_text().split():
+            shutil.rmtree(temp, ignore_errors=True)
     assert outcome.ok
-    nodes = {run["node"] for run in outcome.runs.values()}
-    assert len(nodes) == 2, outcome.runs  # b@1 and b@2 run at once, one on each node
+    nodes_used = {run["node"] for run in outcome.runs.values()}
+    assert len(nodes_used) == 2, outcome.runs  # b@1 and b@2 run at once, one on each node
     used = {Path(run["workspace"]).parent.parent for run in outcome.runs.values()}
     assert used == set(folders.values())
     assert all(not any(folder.glob("pepperlift-grid/*")) for folder in folders.values())  # workspaces removed
@@ -160,8 +197,10 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
     marks = tmp_path / "marks"
     marks.mkdir()
     root = make_project(tmp_path / "toy", marks=str(marks))
+    workspaces = tmp_path / "workspaces"
     result: dict = {}
-    runner = threading.Thread(target=lambda: result.update(outcome=grid.run(root, log=lambda line: None)))
+    runner = threading.Thread(target=lambda: result.update(
+        outcome=grid.run(root, workspaces=str(workspaces), log=lambda line: None)))
     runner.start()
     deadline = time.monotonic() + 300
     while not (marks / "b1").exists() and time.monotonic() < deadline:
@@ -175,6 +214,19 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
     assert len((marks / "b1").read_text().split()) == 2  # killed once, then run again
     assert not psutil.pid_exists(first_pid) or psutil.Process(first_pid).status() == psutil.STATUS_ZOMBIE
     assert (root / "b1.txt").read_text() == "3" and up_to_date(root)
+    assert list((workspaces / "pepperlift-grid").iterdir()) == []  # the killed attempt's workspace swept too
+
+
+def test_sweep_deletes_only_the_workspaces_of_processes_that_are_gone(tmp_path):
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    dead = tmp_path / f"b_1-p{gone.pid}-abc_12"
+    alive = tmp_path / f"b_2-p{os.getpid()}-xyz9"
+    other = tmp_path / "not-a-workspace"
+    for folder in (dead, alive, other):
+        (folder / "sub").mkdir(parents=True)
+    assert grid.sweep(tmp_path) == [dead]
+    assert sorted(tmp_path.iterdir()) == sorted([alive, other])
 
 
 def test_a_failing_cell_stops_only_its_dependents_and_the_command_exits_non_zero(tmp_path):

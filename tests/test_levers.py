@@ -172,3 +172,7 @@ def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
         winner({}, ["a"])
     text = markdown(partial, "a", "rewards15", 10000, 200000, missing=["c-ddpg-rewards15-s0"])
     assert "Not run yet (1 cells, left out of the rows above): c-ddpg-rewards15-s0." in text
+    assert "trains" not in text
+    assert "The main pipeline trains `policy.setting` **a**.\n" in markdown(partial, "a", "rewards15", 10000, 200000,
+                                                                           trained="a")
+    assert "**b**, not the chosen setting" in markdown(partial, "a", "rewards15", 10000, 200000, trained="b")

@@ -330,14 +330,14 @@ def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
     assert all(path.exists() for path in _cell_outputs(root))
     assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
     if signum == signal.SIGINT:  # really retrain once: same seed, same machine -> the same episodes (2 envs)
-        leftover = root / "reports" / "policies" / f".{CELL}.killed"  # what a SIGKILLed run leaves behind
-        leftover.mkdir()
-        (leftover / "metrics.json").write_text("{}")
-        assert ran(dvc(root, "repro", "--force", "--single-item", f"train_policy@{CELL[:-3]}-0"))
-        assert (root / "models" / "policies" / CELL / "episodes.csv").read_text() == episodes
-        assert not leftover.exists()
-        dvc(root, "repro")  # policy.zip's own zip timestamps differ, so its evaluation and the report re-run
-        assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
+        # (policy.zip's own zip timestamps differ, so the retrained state is put back, not re-evaluated)
+        with restored(root):
+            leftover = root / "reports" / "policies" / f".{CELL}.killed"  # what a SIGKILLed run leaves behind
+            leftover.mkdir()
+            (leftover / "metrics.json").write_text("{}")
+            assert ran(dvc(root, "repro", "--force", "--single-item", f"train_policy@{CELL[:-3]}-0"))
+            assert (root / "models" / "policies" / CELL / "episodes.csv").read_text() == episodes
+            assert not leftover.exists()
 
 
 def test_failure_after_partial_outputs_leaves_nothing(repo):

@@ -44,12 +44,19 @@ def reproducible(path: str) -> bool:
 
 
 def lock_hashes(root: Path) -> dict[str, dict[str, str]]:
-    """stage -> path -> md5 of every dep and out in dvc.lock that is bit-reproducible, with params and cmd."""
+    """stage -> path -> md5 of every dep and out in dvc.lock that is bit-reproducible and not a metric, with
+    params and cmd."""
     stages = yaml.safe_load((root / "dvc.lock").read_text())["stages"]
     return {name: {"cmd": entry["cmd"], "params": json.dumps(entry.get("params", {}), sort_keys=True),
                    **{item["path"]: item.get("md5") for kind in ("deps", "outs") for item in entry.get(kind, [])
-                      if reproducible(item["path"])}}
+                      if reproducible(item["path"]) and not is_metric(item["path"])}}
             for name, entry in stages.items()}
+
+
+def is_metric(path: str) -> bool:
+    """metrics/ files record seconds, so their md5 differs run to run: ``metrics()`` compares them without
+    their timing keys instead."""
+    return path == "metrics" or path.startswith("metrics/")
 
 
 def without_timings(value):
