@@ -12,12 +12,13 @@ setup: venv meshes
 
 venv: $(STAMP)
 
-# --no-compile: Python byte-compiles each module when it is first imported, instead of pip compiling all
-# of the ~19 000 .py files of the pinned packages at install time.
+# pip byte-compiles the packages at install: keep it. This image sets PYTHONDONTWRITEBYTECODE=1, so
+# without those .pyc files every stage process compiles TensorFlow and torch from source again
+# (measured: `--no-compile` made `make test` 1184 s instead of 741 s).
 $(STAMP): requirements.txt requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip==25.3
-	$(PY) -m pip install --quiet --no-compile -r requirements.txt -c requirements.lock
+	$(PY) -m pip install --quiet -r requirements.txt -c requirements.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	rm -f $(VENV)/.installed-*
 	touch $@

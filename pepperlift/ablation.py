@@ -85,7 +85,7 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
     if trained is not None:
         lines += [f"The main pipeline trains `policy.setting` **{trained}**" + (
             "." if trained == chosen else f", not the chosen setting: its figures are for {trained} until the "
-            f"profile names {chosen} and `dvc repro` re-runs the grid.") , ""]
+            f"profile names {chosen} and `dvc repro` re-runs the grid."), ""]
     if missing:
         lines += [f"Not run yet ({len(missing)} cells, left out of the rows above): " + ", ".join(missing) + ".", ""]
     return "\n".join(lines)

@@ -263,13 +263,19 @@ def _read_outs(root: Path, outs: tuple[str, ...]) -> dict[str, bytes]:
     return files
 
 
+def _host() -> str:
+    """This host's name as a workspace's name carries it (letters, digits and ``_``)."""
+    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())
+
+
 def sweep(base: Path) -> list[Path]:
-    """Delete the workspaces in ``base`` whose task process is gone (a worker killed mid-stage cannot delete
-    its own; each workspace's name carries its process id); the deleted folders."""
+    """Delete the workspaces in ``base`` whose task process on this host is gone (a worker killed mid-stage
+    cannot delete its own; each workspace's name carries its process id and host, so a folder that several
+    hosts share loses only this host's leftovers); the deleted folders."""
     removed = []
     for folder in base.iterdir():
-        match = re.search(r"-p(\d+)-[a-z0-9_]+$", folder.name)
-        if match is None or not folder.is_dir():
+        match = re.search(r"-p(\d+)-h([A-Za-z0-9_]+)-[a-z0-9_]+$", folder.name)
+        if match is None or match.group(2) != _host() or not folder.is_dir():
             continue
         try:
             os.kill(int(match.group(1)), 0)
@@ -288,7 +294,8 @@ def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | No
     base = Path(workspaces or os.environ.get("PEPPERLIFT_GRID_WORKSPACES") or tempfile.gettempdir()) / "pepperlift-grid"
     base.mkdir(parents=True, exist_ok=True)
     sweep(base)
-    workspace = Path(tempfile.mkdtemp(prefix=re.sub(r"[^\w.-]", "_", stage.name) + f"-p{os.getpid()}-", dir=base))
+    workspace = Path(tempfile.mkdtemp(prefix=re.sub(r"[^\w.-]", "_", stage.name) + f"-p{os.getpid()}-h{_host()}-",
+                                      dir=base))
     seconds = {}
     try:
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:

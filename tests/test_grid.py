@@ -220,13 +220,15 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
 def test_sweep_deletes_only_the_workspaces_of_processes_that_are_gone(tmp_path):
     gone = subprocess.Popen(["true"])
     gone.wait()
-    dead = tmp_path / f"b_1-p{gone.pid}-abc_12"
-    alive = tmp_path / f"b_2-p{os.getpid()}-xyz9"
+    host = re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())
+    dead = tmp_path / f"b_1-p{gone.pid}-h{host}-abc_12"
+    alive = tmp_path / f"b_2-p{os.getpid()}-h{host}-xyz9"
+    elsewhere = tmp_path / f"b_1-p{gone.pid}-hanother_host-abc_12"  # its process is on a host we cannot see
     other = tmp_path / "not-a-workspace"
-    for folder in (dead, alive, other):
+    for folder in (dead, alive, elsewhere, other):
         (folder / "sub").mkdir(parents=True)
     assert grid.sweep(tmp_path) == [dead]
-    assert sorted(tmp_path.iterdir()) == sorted([alive, other])
+    assert sorted(tmp_path.iterdir()) == sorted([alive, elsewhere, other])
 
 
 def test_a_failing_cell_stops_only_its_dependents_and_the_command_exits_non_zero(tmp_path):
