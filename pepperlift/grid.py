@@ -268,13 +268,22 @@ def _host() -> str:
     return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())
 
 
+def workspace_prefix(stage: str, pid: int | None = None) -> str:
+    """The start of a workspace's name: the stage, then the process id and host of the task that owns it
+    (``tempfile.mkdtemp`` adds a random tail of letters, digits and ``_``; :data:`WORKSPACE_NAME` parses it)."""
+    return re.sub(r"[^\w.-]", "_", stage) + f"-p{os.getpid() if pid is None else pid}-h{_host()}-"
+
+
+WORKSPACE_NAME = re.compile(r"-p(\d+)-h([A-Za-z0-9_]+)-[a-z0-9_]+$")
+
+
 def sweep(base: Path) -> list[Path]:
     """Delete the workspaces in ``base`` whose task process on this host is gone (a worker killed mid-stage
     cannot delete its own; each workspace's name carries its process id and host, so a folder that several
     hosts share loses only this host's leftovers); the deleted folders."""
     removed = []
     for folder in base.iterdir():
-        match = re.search(r"-p(\d+)-h([A-Za-z0-9_]+)-[a-z0-9_]+$", folder.name)
+        match = WORKSPACE_NAME.search(folder.name)
         if match is None or match.group(2) != _host() or not folder.is_dir():
             continue
         try:
@@ -294,8 +303,7 @@ def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | No
     base = Path(workspaces or os.environ.get("PEPPERLIFT_GRID_WORKSPACES") or tempfile.gettempdir()) / "pepperlift-grid"
     base.mkdir(parents=True, exist_ok=True)
     sweep(base)
-    workspace = Path(tempfile.mkdtemp(prefix=re.sub(r"[^\w.-]", "_", stage.name) + f"-p{os.getpid()}-h{_host()}-",
-                                      dir=base))
+    workspace = Path(tempfile.mkdtemp(prefix=workspace_prefix(stage.name), dir=base))
     seconds = {}
     try:
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:

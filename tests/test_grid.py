@@ -140,16 +140,15 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
-def ray_node(tmp: Path, name: str, workspaces: Path, *args: str) -> subprocess.Popen:
+def ray_node(temp: Path, log: Path, workspaces: Path, *args: str) -> subprocess.Popen:
     """One Ray node, as a user starts it: ``ray start --block`` with its own temp dir (short: Ray's socket
     paths must fit in 107 bytes), workspace folder and one CPU; stopped by terminating the process."""
-    temp = Path(tempfile.mkdtemp(prefix=f"ray-{name}-", dir="/tmp"))
-    (tmp / "ray-temp-dirs").open("a").write(f"{temp}\n")
     env = {**ENV, "PEPPERLIFT_GRID_WORKSPACES": str(workspaces)}
     command = [str(BIN / "ray"), "start", "--block", "--num-cpus", "1", "--node-ip-address", "127.0.0.1",
                "--temp-dir", str(temp), *args]
-    return subprocess.Popen(command, env=env, stdout=(tmp / f"{name}.log").open("w"), stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+    with log.open("w") as output:
+        return subprocess.Popen(command, env=env, stdout=output, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
 
 
 def wait_for_nodes(address: str, count: int, timeout: float = 120) -> None:
@@ -168,19 +167,20 @@ def wait_for_nodes(address: str, count: int, timeout: float = 120) -> None:
 def test_two_nodes_each_run_cells_in_their_own_workspace_folders(tmp_path):
     root = make_project(tmp_path / "toy", sleep=3)
     folders = {name: tmp_path / f"workspaces-{name}" for name in ("head", "worker")}
+    temps = {name: Path(tempfile.mkdtemp(prefix=f"ray-{name}-", dir="/tmp")) for name in folders}
     port = free_port()
     address = f"127.0.0.1:{port}"
-    nodes = [ray_node(tmp_path, "head", folders["head"], "--head", "--port", str(port),
+    nodes = [ray_node(temps["head"], tmp_path / "head.log", folders["head"], "--head", "--port", str(port),
                       "--include-dashboard", "false", "--ray-client-server-port", str(free_port()))]
     try:
-        nodes.append(ray_node(tmp_path, "worker", folders["worker"], "--address", address))
+        nodes.append(ray_node(temps["worker"], tmp_path / "worker.log", folders["worker"], "--address", address))
         wait_for_nodes(address, 2)
         outcome = grid.run(root, address=address, log=lambda line: None)
     finally:
         for node in reversed(nodes):
             os.killpg(node.pid, signal.SIGTERM)
             node.wait(timeout=60)
-        for temp in (tmp_path / "ray-temp-dirs").read_text().split():
+        for temp in temps.values():
             shutil.rmtree(temp, ignore_errors=True)
     assert outcome.ok
     nodes_used = {run["node"] for run in outcome.runs.values()}
@@ -220,9 +220,8 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
 def test_sweep_deletes_only_the_workspaces_of_processes_that_are_gone(tmp_path):
     gone = subprocess.Popen(["true"])
     gone.wait()
-    host = re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())
-    dead = tmp_path / f"b_1-p{gone.pid}-h{host}-abc_12"
-    alive = tmp_path / f"b_2-p{os.getpid()}-h{host}-xyz9"
+    dead = tmp_path / (grid.workspace_prefix("b@1", gone.pid) + "abc_12")
+    alive = tmp_path / (grid.workspace_prefix("b@2") + "xyz9")
     elsewhere = tmp_path / f"b_1-p{gone.pid}-hanother_host-abc_12"  # its process is on a host we cannot see
     other = tmp_path / "not-a-workspace"
     for folder in (dead, alive, elsewhere, other):
