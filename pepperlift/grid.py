@@ -37,6 +37,8 @@ from pathlib import Path
 
 import yaml
 
+from pepperlift.io import atomic_write_bytes, staged_folder, write_json
+
 #: The remote's name inside workspaces (and in the driver's ``.dvc/config.local`` for the default one).
 GRID_REMOTE = "grid"
 #: Where the default remote lives when none is named: a local folder (DVC ignores ``.dvc/tmp``).
@@ -349,23 +351,23 @@ def _node_id() -> str | None:
 
 
 def _replace_outs(root: Path, outs: tuple[str, ...], files: dict[str, bytes]) -> None:
-    """Put a stage's small outputs in place: each output written beside its final path, then renamed."""
+    """Put a stage's small outputs in place: a file written atomically, a folder staged beside it and renamed
+    (``pepperlift.io``); an output the stage left empty is removed."""
     for out in outs:
         final = root / out
-        inside = {name: data for name, data in files.items() if name == out or name.startswith(out.rstrip("/") + "/")}
-        staging = final.with_name(f".{final.name}.grid-{os.getpid()}")
-        shutil.rmtree(staging, ignore_errors=True)
-        for name, data in inside.items():
-            target = staging / Path(name).relative_to(out) if name != out else staging
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(data)
-        if final.is_dir():
+        prefix = out.rstrip("/") + "/"
+        inside = {name[len(prefix):]: data for name, data in files.items() if name.startswith(prefix)}
+        if final.is_dir() and (out in files or not inside):
             shutil.rmtree(final)
-        elif final.exists():
-            final.unlink()
-        final.parent.mkdir(parents=True, exist_ok=True)
-        if staging.exists():
-            os.replace(staging, final)
+        if out in files:
+            atomic_write_bytes(final, files[out])
+        elif inside:
+            with staged_folder(final) as staging:
+                for name, data in inside.items():
+                    (staging / name).parent.mkdir(parents=True, exist_ok=True)
+                    (staging / name).write_bytes(data)
+        else:
+            final.unlink(missing_ok=True)
 
 
 def _outs_hashes(entry: dict) -> dict[str, str]:
@@ -379,9 +381,7 @@ def integrate(root: Path, stage: Stage, result: dict, remote: Remote) -> None:
     before = lock_path.read_bytes() if lock_path.exists() else None
     lock = (yaml.safe_load(before) if before else None) or {"schema": "2.0", "stages": {}}
     lock.setdefault("stages", {})[stage.key] = result["lock"]
-    staging = lock_path.with_name(f".{lock_path.name}.grid-{os.getpid()}")
-    staging.write_text(yaml.safe_dump(lock, sort_keys=False))
-    os.replace(staging, lock_path)
+    atomic_write_bytes(lock_path, yaml.safe_dump(lock, sort_keys=False).encode())
     try:
         if stage.cached_outs:
             dvc(root, "pull", "--remote", remote.name, stage.name)
@@ -581,9 +581,7 @@ def main(argv: list[str] | None = None) -> int:
         tail = "\n".join("    " + line for line in error.strip().splitlines()[-20:])
         print(f"grid: failed: {name}:\n{tail}", file=sys.stderr)
     if args.record is not None:
-        staging = args.record.with_name(f".{args.record.name}.tmp")
-        staging.write_text(json.dumps(asdict(outcome), indent=2, sort_keys=True) + "\n")
-        os.replace(staging, args.record)
+        write_json(args.record, asdict(outcome))
     return 0 if outcome.ok else 1
 
 

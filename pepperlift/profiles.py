@@ -17,9 +17,21 @@ def deep_merge(base: dict, override: dict) -> dict:
     return apply_overrides(base, override)
 
 
+def unshared(node):
+    """``node`` with every mapping and list copied, so YAML aliases (``*name``) become independent copies.
+
+    ``copy.deepcopy`` keeps shared references shared, and ``yaml.safe_dump`` would write them as ``&id001``."""
+    if isinstance(node, dict):
+        return {key: unshared(value) for key, value in node.items()}
+    if isinstance(node, list):
+        return [unshared(value) for value in node]
+    return node
+
+
 def load_yaml(path: Path) -> dict:
+    """The mapping in ``path``, its YAML aliases unshared; ConfigError naming the file otherwise."""
     try:
-        data = yaml.safe_load(path.read_text())
+        data = unshared(yaml.safe_load(path.read_text()))
     except FileNotFoundError:
         raise ConfigError(f"{path}: file not found") from None
     except yaml.YAMLError as error:

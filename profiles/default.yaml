@@ -206,7 +206,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations:
           episodes: 40
-          per_representation:  # pixel learners: budgets of 120-600 steps and ~0.25-10 s per update
+          per_representation: &pixel_demo_budgets  # pixel learners: budgets of 120-600 steps and ~0.25-10 s per update
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
@@ -215,16 +215,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         action_mode: reach
         ranges: {RShoulderRoll: [-0.35, -0.00872665]}  # 2.3x finer roll per unit of command (the grasp tolerates ~0.01 rad)
       env: {reward_history_pad: 0.5}
-      policy:
+      policy: &aimed_policy  # YAML anchors: pepperlift.profiles unshares them, params.yaml spells each copy out
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations:
           episodes: 40
           bc_weight: 10.0  # the cloning loss keeps the actor on the grasp (at 1, the critic's pull distorts it)
           aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}  # centred on the jitter; shown to the camera
-          per_representation:
-            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
-            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
-            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+          per_representation: *pixel_demo_budgets
     reach_pad_demos_aimed_pitch:  # the aimed setting with the show pitch at its range's edge (DDPG's drift clipped)
       arm:
         action_mode: reach
@@ -232,16 +229,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
           RShoulderPitch: [-0.1, 1.2]  # the show pitch -0.1 is command -1: a drift past it is clipped (at -0.2 a third of the lifts go unseen)
           RShoulderRoll: [-0.35, -0.00872665]
       env: {reward_history_pad: 0.5}
-      policy:
-        hyperparameters: {action_noise_sigma: 0.1}
-        demonstrations:
-          episodes: 40
-          bc_weight: 10.0
-          aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}
-          per_representation:
-            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
-            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
-            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+      policy: *aimed_policy  # the aimed setting's demonstrations, unchanged
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}

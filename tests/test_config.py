@@ -13,7 +13,7 @@ import yaml
 from conftest import ROOT
 from pepperlift.config import ConfigError, parse_params
 from pepperlift.policy import grid_params
-from pepperlift.profiles import deep_merge, render_profile
+from pepperlift.profiles import deep_merge, load_yaml, render_profile
 
 
 def broken(raw: dict, path: str, value) -> dict:
@@ -40,6 +40,20 @@ def test_committed_params_yaml_is_a_generated_profile():
     text = (ROOT / "params.yaml").read_text()
     assert any(text == render_profile(name, ROOT / "profiles") for name in ("smoke", "default", "paper")), (
         "params.yaml is out of date with profiles/; run `python stages/use_profile.py default`")
+
+
+def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
+    path = tmp_path / "profile.yaml"
+    path.write_text("a: &shared {k: [1, 2]}\nb: *shared\n")
+    data = load_yaml(path)
+    assert data == {"a": {"k": [1, 2]}, "b": {"k": [1, 2]}}
+    assert data["a"] is not data["b"] and data["a"]["k"] is not data["b"]["k"]
+    assert "&" not in yaml.safe_dump(data)
+    settings = load_yaml(ROOT / "profiles" / "default.yaml")["ablation"]["settings"]
+    aimed, pitch = (settings[name]["policy"] for name in ("reach_pad_demos_aimed", "reach_pad_demos_aimed_pitch"))
+    assert aimed == pitch and aimed is not pitch  # the profile shares this block through an alias
+    for name in ("smoke", "default", "paper"):
+        assert "&id" not in render_profile(name, ROOT / "profiles")
 
 
 @pytest.mark.parametrize("path, value, key", [

@@ -230,6 +230,20 @@ def test_sweep_deletes_only_the_workspaces_of_processes_that_are_gone(tmp_path):
     assert sorted(tmp_path.iterdir()) == sorted([alive, elsewhere, other])
 
 
+def test_small_outputs_replace_what_was_there_and_leave_no_staging_behind(tmp_path):
+    (tmp_path / "metrics" / "old").mkdir(parents=True)
+    (tmp_path / "metrics" / "old" / "stale.json").write_text("{}")
+    (tmp_path / "report.md").write_text("old")
+    (tmp_path / "gone").mkdir()
+    files = {"metrics/old/a.json": b"1", "metrics/old/sub/b.json": b"2", "report.md": b"new"}
+    grid._replace_outs(tmp_path, ("metrics/old", "report.md", "gone"), files)
+    assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()) == [
+        "metrics/old/a.json", "metrics/old/sub/b.json", "report.md"]
+    assert (tmp_path / "metrics" / "old" / "sub" / "b.json").read_bytes() == b"2"
+    assert (tmp_path / "report.md").read_text() == "new" and not (tmp_path / "gone").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics", "report.md"]  # no hidden staging left
+
+
 def test_a_failing_cell_stops_only_its_dependents_and_the_command_exits_non_zero(tmp_path):
     root = make_project(tmp_path / "toy", fail=[2])
     result = subprocess.run([sys.executable, "-m", "pepperlift.grid", "run"], cwd=root, env=ENV,
