@@ -36,10 +36,15 @@ from pepperlift.policy import build_env, grid_params, load_policy  # noqa: E402
 from pepperlift.task import cube_held, cube_lifted  # noqa: E402
 
 
-def disagreeing(csv_path: Path) -> list[dict]:
-    """The rows of an evaluation CSV whose predicted and GT success differ."""
+def read_episodes(csv_path: Path) -> list[dict]:
+    """The rows of an evaluation CSV, one per test episode."""
     with open(csv_path, newline="") as handle:
-        return [row for row in csv.DictReader(handle) if row["predicted_success"] != row["gt_success"]]
+        return list(csv.DictReader(handle))
+
+
+def in_hand_in_air(step: dict) -> bool:
+    """The cube was lifted, off the table and touched by the hand at this step (held or not)."""
+    return step["lifted"] and not step["touches_table"] and step["hand_contacts"] > 0
 
 
 def cube_at_step(env) -> dict:
@@ -71,8 +76,7 @@ def kind(steps: list[dict]) -> str:
     """What a disagreement was (the module docstring's kinds)."""
     if any(step["gt"] for step in steps):
         return "unrewarded_lift"
-    if any(step["lifted"] and not step["touches_table"] and step["hand_contacts"] > 0 and not step["held"]
-           for step in steps):
+    if any(in_hand_in_air(step) and not step["held"] for step in steps):
         return "lift_with_too_few_contacts"
     return "false_positive_no_lift"
 
@@ -91,7 +95,8 @@ def main() -> None:
         representation = manifest["representation"]
         env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1), representation,
                         ROOT / "models" / "representations" / representation)
-        rows = disagreeing(csv_path)
+        recorded = read_episodes(csv_path)
+        rows = [row for row in recorded if row["predicted_success"] != row["gt_success"]]
         try:
             episodes = []
             for row in rows:
@@ -102,15 +107,14 @@ def main() -> None:
                                      f"the evaluation recorded {row['predicted_success']}, {row['gt_success']}: "
                                      "not the same policy, reward model or machine")
                 episodes.append({"seed": int(row["seed"]), "kind": kind(steps),
-                                 "max_hand_contacts_in_air": max([s["hand_contacts"] for s in steps if s["lifted"]
-                                                                  and not s["touches_table"]], default=0),
+                                 "max_hand_contacts_in_air": max([s["hand_contacts"] for s in steps
+                                                                  if in_hand_in_air(s)], default=0),
                                  "max_reward": max(s["reward"] for s in steps), "steps": steps})
         finally:
             env.close()
         kinds = {name: sum(e["kind"] == name for e in episodes) for name in
                  ("lift_with_too_few_contacts", "false_positive_no_lift", "unrewarded_lift")}
-        with open(csv_path, newline="") as handle:
-            total = sum(1 for _ in csv.DictReader(handle))
+        total = len(recorded)
         write_json(ROOT / "metrics" / "disagreements" / f"{cell}.json",
                    {"cell": cell, "test_episodes": total, "disagreements": len(episodes), "kinds": kinds,
                     "min_hand_contacts": params.grasp.min_hand_contacts, "min_hand_links": params.grasp.min_hand_links,
