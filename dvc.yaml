@@ -78,6 +78,7 @@ stages:
       - pepperlift/classifier.py
       - pepperlift/config.py
       - pepperlift/dataset.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - data/capture
@@ -148,6 +149,7 @@ stages:
       - pepperlift/classifier.py
       - pepperlift/config.py
       - pepperlift/dataset.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
@@ -185,6 +187,7 @@ stages:
       - pepperlift/classifier.py
       - pepperlift/config.py
       - pepperlift/dataset.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/reward.py
@@ -302,6 +305,7 @@ stages:
       - pepperlift/encoders.py
       - pepperlift/env.py
       - pepperlift/evaluation.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
@@ -427,6 +431,7 @@ stages:
       - pepperlift/encoders.py
       - pepperlift/env.py
       - pepperlift/evaluation.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py

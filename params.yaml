@@ -91,7 +91,7 @@ policy:
   extra_seeds:
     representations: [rewards15]
     seeds: [1, 2]
-  setting: reach_pad_demos_aimed
+  setting: reach_pad_demos_aimed_pitch
   timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 2500,
     pca50: 2500, rewards15: 10000}
   hyperparameters: {}

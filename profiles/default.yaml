@@ -132,7 +132,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   extra_seeds:             # the reward state, the paper's idea, gets three seeds (mean and spread, not one run)
     representations: [rewards15]
     seeds: [1, 2]
-  setting: reach_pad_demos_aimed # the lever setting (ablation.settings) every cell trains with: the one that lifts,
+  setting: reach_pad_demos_aimed_pitch # the lever setting (ablation.settings) every cell trains with: the one that lifts,
                            # chosen on validation (reports/ablation.md); sb3_defaults = the paper protocol
   timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
     pixels_320x240: 120    # pixel learners: ~10 s (320x240), 1.7 s, 0.25 s per update on 2 cores

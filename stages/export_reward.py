@@ -8,18 +8,21 @@ and reports/reward/*.csv for dvc plots.
 
 from __future__ import annotations
 
+import argparse
 import json
 
 import numpy as np
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.dataset import DatasetError, load_split
+from pepperlift.host import cpu
 from pepperlift.io import atomic_write_bytes, csv_bytes, write_json
 from pepperlift.reward import (TARGET_P50_MS, TARGET_TEST_ACCURACY, RewardModel, RewardModelError, classifier_runs,
                                export_reward_model, latency_ms, load_keras, runtime_difference)
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__).parse_args()  # only --help: the stage reads params.yaml
     params = load_params()
     exit_cleanly_on_sigterm()
     cfg = params.classifier
@@ -65,6 +68,7 @@ def main() -> None:
         "targets": {"test_accuracy": TARGET_TEST_ACCURACY, "p50_ms": TARGET_P50_MS},
         "meets_accuracy_target": test_scores["accuracy"] >= TARGET_TEST_ACCURACY,
         "meets_latency_target": latency[runtime_key]["p50_ms"] <= TARGET_P50_MS,
+        "host": cpu(),  # the latency is this CPU's
     })
     write_json(ROOT / "metrics" / "headline_reward_model.json", {  # the reward model's row of `dvc metrics show`
         "reward_test_accuracy": test_scores["accuracy"], "reward_test_recall": test_scores["recall"]})

@@ -7,6 +7,7 @@ in a temporary folder and renamed into place when every shard is complete.
 
 from __future__ import annotations
 
+import argparse
 import multiprocessing
 import time
 
@@ -24,6 +25,7 @@ def _run(job):
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__).parse_args()  # only --help: the stage reads params.yaml
     params = load_params()
     exit_cleanly_on_sigterm()
     cfg = params.classifier

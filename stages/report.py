@@ -7,6 +7,7 @@ reports/results/*.png|csv and reports/filmstrips/<representation>.png.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 
@@ -14,6 +15,7 @@ from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import run_episode
+from pepperlift.host import cpu
 from pepperlift.io import atomic_write_bytes, staged_folder, write_json, write_png
 from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, build_env, grid_params, load_policy
 from pepperlift.report import (aggregate, best_run, curves_plot, filmstrip, headline, results_markdown,
@@ -66,6 +68,7 @@ def _film(params, evaluations: list[dict], settings) -> dict:
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__).parse_args()  # only --help: the stage reads params.yaml
     params = load_params(then=grid_params)  # what the grid trained with
     exit_cleanly_on_sigterm()
     cfg = params.policy
@@ -89,7 +92,7 @@ def main() -> None:
     write_json(ROOT / "metrics" / "results.json", {
         "profile": params.profile, "setting": cfg.setting, "cells": cells, "filmstrips": filmed, "reward_model": reward_model,
         "evaluation_timesteps": params.evaluation.timesteps, "paper_timesteps": PAPER_TIMESTEPS,
-        "cells_off_paper_protocol": sum(not c["paper_protocol"] for c in cells.values()),
+        "cells_off_paper_protocol": sum(not c["paper_protocol"] for c in cells.values()), "host": cpu(),
     })
     with staged_folder(ROOT / "metrics" / "headline") as staging:
         for name, cell in cells.items():

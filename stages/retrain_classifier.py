@@ -9,6 +9,7 @@ are those of round 1, so both rounds are scored on the same images; the search o
 
 from __future__ import annotations
 
+import argparse
 import multiprocessing
 import shutil
 import sys
@@ -18,6 +19,7 @@ import numpy as np
 from common import ROOT, exit_cleanly_on_sigterm, load_params
 from pepperlift.classifier import predict_logits, scores, success_probability, train
 from pepperlift.dataset import DatasetError, Split, load_split, read_index
+from pepperlift.host import cpu
 from pepperlift.io import staged_folder, write_json
 from pepperlift.mining import audit
 from pepperlift.reward import choose_classifier, classifier_runs
@@ -31,6 +33,7 @@ def _audit(job):
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__).parse_args()  # only --help: the stage reads params.yaml
     params = load_params()
     exit_cleanly_on_sigterm()
     cfg = params.classifier
@@ -73,7 +76,7 @@ def main() -> None:
         "mined_frames": int(len(splits["mined"].labels)) if "mined" in splits else 0,
         "round1": {"val": runs[chosen]["val"], "test": runs[chosen]["test"], "audit": audits.get("round1")},
         "round2": {**results, "audit": audits.get("round2")},
-        "train_seconds": round(seconds, 1),
+        "train_seconds": round(seconds, 1), "host": cpu(),
     })
     summary = ", ".join(f"{name} {a['false_positives']}/{a['frames_scored']} FP" for name, a in audits.items())
     print(f"round 2 of {chosen}: val {results['val']['accuracy']:.4f}, test {results['test']['accuracy']:.4f}; "

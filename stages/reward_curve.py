@@ -6,6 +6,8 @@ and reports/reward/scripted_episode.png (the frames, each captioned with its rew
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
 from common import ROOT, load_params
@@ -16,6 +18,7 @@ from pepperlift.scene import GrabLiftScene
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__).parse_args()  # only --help: the stage reads params.yaml
     params = load_params()
     model = RewardModel(ROOT / "models" / "reward", params.reward.runtime, params.reward.threads)
     with GrabLiftScene(params.scene, params.camera, params.arm, params.grasp) as scene:

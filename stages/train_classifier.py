@@ -12,6 +12,7 @@ import sys
 from common import ROOT, exit_cleanly_on_sigterm, load_params
 from pepperlift.classifier import predict_logits, scores, success_probability, train
 from pepperlift.dataset import DatasetError, load_split
+from pepperlift.host import cpu
 from pepperlift.io import staged_folder, write_json
 
 
@@ -55,7 +56,7 @@ def main() -> None:
         model.save(model_staging / "model.keras")
     write_json(ROOT / "metrics" / "classifier" / f"{name}.json", {
         "config": {"epochs": args.epochs, "batch_size": args.batch_size, "learning_rate": cfg.learning_rate},
-        **results, "train_seconds": round(seconds, 1),
+        **results, "train_seconds": round(seconds, 1), "host": cpu(),
         "history": {key: [round(float(v), 6) for v in values] for key, values in history.items()},
     })
     print(f"{name}: val accuracy {results['val']['accuracy']:.4f}, test accuracy {results['test']['accuracy']:.4f}")

@@ -13,6 +13,7 @@ from common import ROOT, exit_cleanly_on_sigterm, fail, load_cell
 from pepperlift.artifacts import ArtifactError
 from pepperlift.io import staged_folder
 from pepperlift.env import EnvSettings
+from pepperlift.host import cpu
 from pepperlift.io import write_json
 from pepperlift.policy import grid_cell, grid_params, save_policy, train_policy
 
@@ -36,7 +37,7 @@ def main() -> None:
                                                    progress=lambda steps, episodes: print(
                                                        f"{spec.name}: {steps} steps, {episodes} episodes", flush=True))
             save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
-        write_json(metrics, summary)
+        write_json(metrics, {**summary, "host": cpu()})
     except BaseException as error:
         # Nothing partial stays at the final paths: all three outputs or none.
         for path in (model_dir, live_dir):

@@ -173,6 +173,7 @@ def test_metrics_show_is_a_small_headline_table_with_finite_values(repo):
 
 
 def test_results_have_the_full_schema_and_the_report_every_cell(repo):
+    from pepperlift.host import cpu
     from pepperlift.report import FIGURES, PAPER_LABELS
 
     root = repo["root"]
@@ -189,6 +190,7 @@ def test_results_have_the_full_schema_and_the_report_every_cell(repo):
     for algo in params["policy"]["algorithms"]:
         assert f"{algo.upper()} avg. task success %" in report
     assert "†" in report  # smoke cells are all off the paper protocol, and marked
+    assert results["host"] == cpu()  # where the figures were computed (TensorFlow differs by CPU)
     for name in ("training_curves.png", "test_curves.png", "success_by_representation.png"):
         assert (root / "reports" / "results" / name).stat().st_size > 1000
     for rep in params["evaluation"]["filmstrip_representations"]:
