@@ -2,7 +2,14 @@
 its setting on validation episodes. A probe for the issue's figures until the main pipeline is re-run with
 that setting; writes metrics/ablation_probes/<cell>-test.json.
 
+``--models policies --split validation`` scores a main-pipeline policy (models/policies/<cell>) on the
+study's validation episodes instead (seeds ``ablation.validation_seed + k``), so that a new setting can be
+compared with the one the main pipeline trained on the same machine and reward model; writes
+metrics/ablation_probes/policies-<cell>-validation.json.
+
     python benchmarks/ablation_on_test.py --setting reach_pad_demos --cell reach_pad_demos-ddpg-rewards15-s0 [--episodes 100]
+    python benchmarks/ablation_on_test.py --setting reach_pad_demos_aimed_pitch --models policies \
+        --split validation --cell ddpg-rewards15-s0 --episodes 30
 """
 
 from __future__ import annotations
@@ -24,24 +31,33 @@ from pepperlift.policy import build_env, grid_params, load_policy  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--setting", required=True)
-    parser.add_argument("--cell", required=True, help="a folder name under models/ablation/")
+    parser.add_argument("--cell", required=True, help="a folder name under models/<models>/")
     parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--models", choices=("ablation", "policies"), default="ablation",
+                        help="models/ablation (a study cell, default) or models/policies (the main pipeline's)")
+    parser.add_argument("--split", choices=("test", "validation"), default="test")
     args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, got {args.episodes}")
     params = load_params(then=lambda base: grid_params(base, args.setting))
-    if not (ROOT / "models" / "ablation" / args.cell).is_dir():
-        cells = sorted(path.name for path in (ROOT / "models" / "ablation").glob("*") if path.is_dir())
-        raise SystemExit(f"error: no ablation cell {args.cell!r} under models/ablation/ (there: {cells}); "
-                         "run `dvc repro ablation/dvc.yaml` or `dvc pull` first")
-    model, _ = load_policy(ROOT / "models" / "ablation" / args.cell)
+    folder = ROOT / "models" / args.models
+    if not (folder / args.cell).is_dir():
+        cells = sorted(path.name for path in folder.glob("*") if path.is_dir())
+        raise SystemExit(f"error: no cell {args.cell!r} under models/{args.models}/ (there: {cells}); "
+                         f"run `dvc repro{' ablation/dvc.yaml' if args.models == 'ablation' else ''}` or `dvc pull` first")
+    seed = params.evaluation.seed if args.split == "test" else params.ablation.validation_seed
+    model, _ = load_policy(folder / args.cell)
     env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), params.ablation.representation,
                     ROOT / "models" / "representations" / params.ablation.representation)
     try:
-        summary = summarize(evaluate(model, env, 1, params.evaluation.seed, args.episodes))
+        summary = summarize(evaluate(model, env, 1, seed, args.episodes))
     finally:
         env.close()
-    write_json(ROOT / "metrics" / "ablation_probes" / f"{args.cell}-test.json",
-               {"cell": args.cell, "setting": args.setting, "test_seed": params.evaluation.seed, **summary})
-    print(f"{args.cell} on test: GT success {summary['gt_success_rate']:.3f} {summary['gt_success_ci95']}, "
+    name = f"{'policies-' if args.models == 'policies' else ''}{args.cell}-{args.split}"
+    write_json(ROOT / "metrics" / "ablation_probes" / f"{name}.json",
+               {"cell": args.cell, "setting": args.setting, "models": f"models/{args.models}",
+                f"{args.split}_seed": seed, **summary})
+    print(f"{args.cell} on {args.split}: GT success {summary['gt_success_rate']:.3f} {summary['gt_success_ci95']}, "
           f"predicted {summary['predicted_success_rate']:.3f}, disagreement {summary['disagreement_rate']:.3f} "
           f"over {summary['episodes']} episodes")
 

@@ -230,8 +230,24 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
           RShoulderRoll: [-0.35, -0.00872665]
       env: {reward_history_pad: 0.5}
       policy: *aimed_policy  # the aimed setting's demonstrations, unchanged
+    reach_pad_demos_aimed_pitch_s03:  # the same with demonstration noise 0.03: 82 % of the demonstrations succeed, not 55 % (benchmarks/demo_noise.py)
+      arm:
+        action_mode: reach
+        ranges:
+          RShoulderPitch: [-0.1, 1.2]
+          RShoulderRoll: [-0.35, -0.00872665]
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          sigma: 0.03
+          bc_weight: 10.0
+          aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}
+          per_representation: *pixel_demo_budgets
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40, bc_weight: 0.0}}
-  run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch]  # the study `dvc repro ablation/dvc.yaml` runs
+  run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
+        reach_pad_demos_aimed_pitch_s03]  # the study `dvc repro ablation/dvc.yaml` runs

@@ -1,0 +1,75 @@
+"""How often the noisy grasp demonstrations succeed: the demonstrations' cycle (``policy.demonstrations``
+of a lever setting, repeated until the episode ends) with N(0, sigma) noise on every command, on
+validation resets (seeds ``ablation.validation_seed + k``). Counts predicted successes (the reward model
+ended the episode: only those are cloned), GT successes, and how many attempts (cycles) each success took.
+
+    python benchmarks/demo_noise.py --setting reach_pad_demos_aimed_pitch --sigmas 0.1 0.05 0.03 0 [--episodes 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "stages"))
+
+from common import load_params  # noqa: E402
+from pepperlift.demonstrations import grasp_cycle  # noqa: E402
+from pepperlift.env import EnvSettings, make  # noqa: E402
+from pepperlift.io import write_json  # noqa: E402
+from pepperlift.policy import grid_params  # noqa: E402
+
+
+def play(env, cycle: np.ndarray, sigma: float, seed: int, rng: np.random.Generator) -> dict:
+    """One noisy demonstration episode from ``env.reset(seed=seed)``."""
+    env.reset(seed=seed)
+    gt = False
+    for step in range(1, 10_000):
+        action = np.clip(cycle[(step - 1) % len(cycle)] + rng.normal(0.0, sigma, cycle.shape[1]), -1, 1)
+        _, _, terminated, truncated, info = env.step(action.astype(np.float32))
+        gt = gt or bool(info["is_success"])
+        if terminated or truncated:
+            return {"length": step, "predicted": bool(terminated), "gt": bool(info["is_success"]), "gt_any": gt}
+    raise AssertionError("the env never truncated")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--setting", required=True)
+    parser.add_argument("--sigmas", type=float, nargs="+", required=True)
+    parser.add_argument("--episodes", type=int, default=40)
+    args = parser.parse_args()
+    params = load_params(then=lambda base: grid_params(base, args.setting))
+    d = params.policy.demonstrations
+    cycle = np.asarray(grasp_cycle(params.demo, params.arm, d.aim), dtype=np.float64)
+    env = make(EnvSettings.from_params(params, ROOT / "models" / "reward"))
+    rows = []
+    try:
+        for sigma in args.sigmas:
+            rng = np.random.default_rng([0, 8_000_001])
+            start = time.perf_counter()
+            played = [play(env, cycle, sigma, params.ablation.validation_seed + k, rng) for k in range(args.episodes)]
+            attempts = Counter(-(-p["length"] // len(cycle)) for p in played if p["predicted"])
+            row = {"sigma": sigma, "episodes": args.episodes,
+                   "predicted_successes": sum(p["predicted"] for p in played),
+                   "gt_successes": sum(p["gt"] for p in played),
+                   "gt_lift_at_any_step": sum(p["gt_any"] for p in played),
+                   "attempts_of_predicted_successes": dict(sorted(attempts.items())),
+                   "steps": sum(p["length"] for p in played), "seconds": round(time.perf_counter() - start, 1)}
+            rows.append(row)
+            print(row, flush=True)
+    finally:
+        env.close()
+    write_json(ROOT / "metrics" / "demo_noise" / f"{args.setting}.json",
+               {"setting": args.setting, "validation_seed": params.ablation.validation_seed, "cycle": cycle.tolist(),
+                "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
