@@ -212,7 +212,6 @@ ablation:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations:
           episodes: 40
-          sigma: 0.03
           bc_weight: 10.0
           aim:
             shoulder_roll: -0.02
@@ -221,6 +220,7 @@ ablation:
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+          sigma: 0.03
     reach_pad_demos_nobc:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}

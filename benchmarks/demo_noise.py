@@ -45,6 +45,10 @@ def main() -> None:
     parser.add_argument("--sigmas", type=float, nargs="+", required=True)
     parser.add_argument("--episodes", type=int, default=40)
     args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    if any(sigma < 0 for sigma in args.sigmas):
+        parser.error(f"--sigmas must be >= 0, got {args.sigmas}")
     params = load_params(then=lambda base: grid_params(base, args.setting))
     d = params.policy.demonstrations
     cycle = np.asarray(grasp_cycle(params.demo, params.arm, d.aim), dtype=np.float64)

@@ -217,13 +217,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
       env: {reward_history_pad: 0.5}
       policy: &aimed_policy  # YAML anchors: pepperlift.profiles unshares them, params.yaml spells each copy out
         hyperparameters: {action_noise_sigma: 0.1}
-        demonstrations:
+        demonstrations: &aimed_demos
           episodes: 40
           bc_weight: 10.0  # the cloning loss keeps the actor on the grasp (at 1, the critic's pull distorts it)
           aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}  # centred on the jitter; shown to the camera
           per_representation: *pixel_demo_budgets
     reach_pad_demos_aimed_pitch:  # the aimed setting with the show pitch at its range's edge (DDPG's drift clipped)
-      arm:
+      arm: &pitch_arm
         action_mode: reach
         ranges:
           RShoulderPitch: [-0.1, 1.2]  # the show pitch -0.1 is command -1: a drift past it is clipped (at -0.2 a third of the lifts go unseen)
@@ -231,20 +231,11 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
       env: {reward_history_pad: 0.5}
       policy: *aimed_policy  # the aimed setting's demonstrations, unchanged
     reach_pad_demos_aimed_pitch_s03:  # the same with demonstration noise 0.03: 82 % of the demonstrations succeed, not 55 % (benchmarks/demo_noise.py)
-      arm:
-        action_mode: reach
-        ranges:
-          RShoulderPitch: [-0.1, 1.2]
-          RShoulderRoll: [-0.35, -0.00872665]
+      arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
-        demonstrations:
-          episodes: 40
-          sigma: 0.03
-          bc_weight: 10.0
-          aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}
-          per_representation: *pixel_demo_budgets
+        demonstrations: {<<: *aimed_demos, sigma: 0.03}  # the aimed demonstrations but for their noise
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
