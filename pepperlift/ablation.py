@@ -19,9 +19,30 @@ def _stats(values: list[float]) -> dict:
             "best": round(float(np.max(values)), 6)}
 
 
-def aggregate(cells: list[dict], settings: list[str], algorithms: list[str]) -> dict:
+def dep_hash(lock: dict, stage: str, path: str) -> str | None:
+    """The md5 that a parsed dvc.lock records for dependency ``path`` of ``stage`` (None: not recorded)."""
+    for dep in lock.get("stages", {}).get(stage, {}).get("deps", []):
+        if dep.get("path") == path:
+            return dep.get("md5")
+    return None
+
+
+def out_hash(lock: dict, path: str) -> str | None:
+    """The md5 that a parsed dvc.lock records for output ``path`` of whichever stage writes it (None: none does)."""
+    for stage in lock.get("stages", {}).values():
+        for out in stage.get("outs", []):
+            if out.get("path") == path:
+                return out.get("md5")
+    return None
+
+
+def aggregate(cells: list[dict], settings: list[str], algorithms: list[str],
+              reward_models: dict[tuple[str, str, int], str | None] | None = None,
+              current: str | None = None) -> dict:
     """Rows (setting, algorithm) in ``settings`` order: validation figures over seeds, speed, first GT success.
-    A (setting, algorithm) with no cell yet has no row."""
+    A (setting, algorithm) with no cell yet has no row. ``reward_models`` maps (setting, algorithm, seed) to the
+    hash of the reward model the cell trained with (its dvc.lock dep); a row is ``current`` when every one of its
+    cells used ``current``, the reward model there is now (no ``reward_models``: every row is current)."""
     rows = {}
     for setting in settings:
         for algorithm in algorithms:
@@ -38,15 +59,26 @@ def aggregate(cells: list[dict], settings: list[str], algorithms: list[str]) -> 
                 "first_gt_success_step": firsts,
                 "train_seconds": _stats([c["train_seconds"] for c in runs]),
             }
+            if reward_models is not None:
+                hashes = [reward_models.get((setting, algorithm, c["seed"])) for c in runs]
+                rows[f"{setting}-{algorithm}"].update(
+                    reward_models=hashes, current_reward_model=all(h is not None and h == current for h in hashes))
     return rows
+
+
+def _current(row: dict) -> bool:
+    return row.get("current_reward_model", True)
 
 
 def winner(rows: dict, settings: list[str]) -> str:
     """The setting with the highest mean validation GT success over its algorithms
-    (ties: lower mean disagreement, then the earlier setting in ``settings``); settings without rows are skipped."""
+    (ties: lower mean disagreement, then the earlier setting in ``settings``); settings without rows are skipped,
+    and so are settings with a row trained on another reward model than today's, unless no setting has none."""
     settings = [s for s in settings if any(row["setting"] == s for row in rows.values())]
     if not settings:
         raise ValueError("no ablation row to choose from")
+    eligible = [s for s in settings if all(_current(row) for row in rows.values() if row["setting"] == s)]
+    settings = eligible or settings
     def score(setting: str) -> tuple:
         mine = [row for row in rows.values() if row["setting"] == setting]
         return (float(np.mean([r["gt_success_rate"]["mean"] for r in mine])),
@@ -77,11 +109,20 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
     ]
     for row in rows.values():
         firsts = ", ".join("–" if f is None else str(f) for f in row["first_gt_success_step"])
-        lines.append(f"| {row['setting']}{' **(chosen)**' if row['setting'] == chosen else ''} | "
+        lines.append(f"| {row['setting']}{'' if _current(row) else ' †'}"
+                     f"{' **(chosen)**' if row['setting'] == chosen else ''} | "
                      f"{row['algorithm'].upper()} | {_pct(row['gt_success_rate'])} | "
                      f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | {firsts} | "
                      f"{row['train_seconds']['mean']:.0f} | `{row['overrides'] or 'SB3 defaults, paper protocol'}` |")
-    lines += ["", f"Chosen on validation GT success (mean over algorithms and seeds): **{chosen}**.", ""]
+    lines += [""]
+    stale = [row for row in rows.values() if not _current(row)]
+    if stale:
+        models = sorted({h[:8] if h else "unrecorded" for row in stale for h in row.get("reward_models", [None])})
+        lines += [f"† Trained with another reward model than today's (dvc.lock records {', '.join(models)}): a "
+                  "classifier trained elsewhere (another CPU gives other weights) scores other poses, so these rows "
+                  "are history, not comparable with the others, and cannot be chosen while a setting trained with "
+                  "today's reward model has a row. `dvc repro ablation/dvc.yaml` re-runs them.", ""]
+    lines += [f"Chosen on validation GT success (mean over algorithms and seeds): **{chosen}**.", ""]
     if trained is not None:
         lines += [f"The main pipeline trains `policy.setting` **{trained}**" + (
             "." if trained == chosen else f", not the chosen setting: its figures are for {trained} until the "

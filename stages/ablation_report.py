@@ -5,8 +5,10 @@ from __future__ import annotations
 import json
 import sys
 
+import yaml
+
 from common import ROOT, load_params
-from pepperlift.ablation import aggregate, markdown, winner
+from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, winner
 from pepperlift.io import atomic_write_bytes, write_json
 
 
@@ -24,17 +26,30 @@ def main() -> None:
     if not cells:
         print(f"error: no ablation cell has run yet (metrics/ablation/ has none of {names})", file=sys.stderr)
         raise SystemExit(2)
-    rows = aggregate(cells, list(cfg.run), list(cfg.algorithms))
+    # Which reward model trained each cell: DVC's own record (each cell's models/reward dep in ablation/dvc.lock)
+    # against today's (the output in dvc.lock). Not stage deps: a cell's lock entry changes only when the cell
+    # re-runs, and then its metrics file (a dep) changes too; the same holds for models/reward.
+    try:
+        cell_lock = yaml.safe_load((ROOT / "ablation" / "dvc.lock").read_text()) or {}
+        main_lock = yaml.safe_load((ROOT / "dvc.lock").read_text()) or {}
+    except (OSError, yaml.YAMLError) as error:
+        print(f"error: cannot read a dvc.lock: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    reward_models = {(s, a, seed): dep_hash(cell_lock, f"ablation_cell@{s}-{a}-{seed}", "models/reward")
+                     for s in cfg.run for a in cfg.algorithms for seed in cfg.seeds}
+    current = out_hash(main_lock, "models/reward")
+    rows = aggregate(cells, list(cfg.run), list(cfg.algorithms), reward_models, current)
     chosen = winner(rows, list(cfg.run))
     reward_model = json.loads((ROOT / "models" / "reward" / "manifest.json").read_text())["chosen"]
+    reward_model["md5"] = current
     write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
                                                    "validation_seed": cfg.validation_seed, "chosen": chosen,
                                                    "trained": params.policy.setting, "reward_model": reward_model,
                                                    "rows": rows, "missing": missing})
     text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed, missing,
                     trained=params.policy.setting)
-    text += (f"Reward model of every cell: {reward_model['config']}, round {reward_model.get('round', 1)} "
-             f"({reward_model.get('mined_frames', 0)} mined hard frames).\n")
+    text += (f"Today's reward model: {reward_model['config']}, round {reward_model.get('round', 1)} "
+             f"({reward_model.get('mined_frames', 0)} mined hard frames), md5 {(current or 'unrecorded')[:8]}.\n")
     atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())
     print(text)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pepperlift.joints import ARM_JOINTS
-from pepperlift.ablation import aggregate, markdown, winner
+from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, winner
 from pepperlift.env import EnvSettings, env_deviations, make
 from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, summarize, wilson_interval
 from pepperlift.representations import wrap
@@ -176,3 +176,24 @@ def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
     assert "The main pipeline trains `policy.setting` **a**.\n" in markdown(partial, "a", "rewards15", 10000, 200000,
                                                                            trained="a")
     assert "**b**, not the chosen setting" in markdown(partial, "a", "rewards15", 10000, 200000, trained="b")
+
+
+def test_ablation_rows_trained_with_another_reward_model_are_marked_and_cannot_win():
+    lock = {"stages": {"ablation_cell@a-ddpg-0": {"deps": [{"path": "stages/x.py", "md5": "s"},
+                                                           {"path": "models/reward", "md5": "old.dir"}]},
+                       "export_reward": {"outs": [{"path": "models/reward", "md5": "new.dir"}]}}}
+    assert dep_hash(lock, "ablation_cell@a-ddpg-0", "models/reward") == "old.dir"
+    assert dep_hash(lock, "ablation_cell@b-ddpg-0", "models/reward") is None
+    assert out_hash(lock, "models/reward") == "new.dir" and out_hash(lock, "models/pca") is None
+    cells = [_cell("a", "ddpg", 0, 0.9), _cell("b", "ddpg", 0, 0.5), _cell("c", "ddpg", 0, 0.7)]
+    hashes = {("a", "ddpg", 0): "old.dir", ("b", "ddpg", 0): "new.dir"}  # c: not in the lock
+    rows = aggregate(cells, ["a", "b", "c"], ["ddpg"], hashes, "new.dir")
+    assert [rows[k]["current_reward_model"] for k in ("a-ddpg", "b-ddpg", "c-ddpg")] == [False, True, False]
+    assert rows["a-ddpg"]["reward_models"] == ["old.dir"]
+    assert winner(rows, ["a", "b", "c"]) == "b"  # a scores higher, on a reward model that is not today's
+    stale_only = {k: v for k, v in rows.items() if k != "b-ddpg"}
+    assert winner(stale_only, ["a", "b", "c"]) == "a"  # no current row: the best of what there is
+    text = markdown(rows, "b", "rewards15", 10000, 200000)
+    assert "| a † | DDPG |" in text and "| b **(chosen)** | DDPG |" in text and "| c † | DDPG |" in text
+    assert "dvc.lock records old.dir, unrecorded" in text
+    assert "†" not in markdown(aggregate(cells, ["a"], ["ddpg"]), "a", "rewards15", 10000, 200000)
