@@ -91,7 +91,7 @@ policy:
   extra_seeds:
     representations: [rewards15]
     seeds: [1, 2]
-  setting: reach_pad_demos_aimed_pitch
+  setting: reach_pad_demos_aimed_pitch_s03
   timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 2500,
     pca50: 2500, rewards15: 10000}
   hyperparameters: {}
@@ -221,6 +221,26 @@ ablation:
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
+    reach_pad_demos_aimed_pitch_s03_bc30:
+      arm:
+        action_mode: reach
+        ranges:
+          RShoulderPitch: [-0.1, 1.2]
+          RShoulderRoll: [-0.35, -0.00872665]
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          bc_weight: 30.0
+          aim:
+            shoulder_roll: -0.02
+            show_pose: [-0.1, 0.6, -0.3]
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+          sigma: 0.03
     reach_pad_demos_nobc:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -228,4 +248,4 @@ ablation:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {episodes: 40, bc_weight: 0.0}
   run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
-    reach_pad_demos_aimed_pitch_s03]
+    reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30]

@@ -23,6 +23,7 @@ stages:
       - pepperlift/encoders.py
       - pepperlift/env.py
       - pepperlift/evaluation.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py

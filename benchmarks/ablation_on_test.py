@@ -18,9 +18,9 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "stages"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "stages"))
 
+from cells import ROOT, add_cell_arguments, cell_folder, first_seed, output_name, parse_cell_arguments  # noqa: E402
 from common import load_params  # noqa: E402
 from pepperlift.env import EnvSettings  # noqa: E402
 from pepperlift.evaluation import evaluate, summarize  # noqa: E402
@@ -30,31 +30,18 @@ from pepperlift.policy import build_env, grid_params, load_policy  # noqa: E402
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--setting", required=True)
-    parser.add_argument("--cell", required=True, help="a folder name under models/<models>/")
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--models", choices=("ablation", "policies"), default="ablation",
-                        help="models/ablation (a study cell, default) or models/policies (the main pipeline's)")
-    parser.add_argument("--split", choices=("test", "validation"), default="test")
-    args = parser.parse_args()
-    if args.episodes < 1:
-        parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    add_cell_arguments(parser, episodes=100)
+    args = parse_cell_arguments(parser)
     params = load_params(then=lambda base: grid_params(base, args.setting))
-    folder = ROOT / "models" / args.models
-    if not (folder / args.cell).is_dir():
-        cells = sorted(path.name for path in folder.glob("*") if path.is_dir())
-        raise SystemExit(f"error: no cell {args.cell!r} under models/{args.models}/ (there: {cells}); "
-                         f"run `dvc repro{' ablation/dvc.yaml' if args.models == 'ablation' else ''}` or `dvc pull` first")
-    seed = params.evaluation.seed if args.split == "test" else params.ablation.validation_seed
-    model, _ = load_policy(folder / args.cell)
+    seed = first_seed(params, args.split)
+    model, _ = load_policy(cell_folder(args))
     env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), params.ablation.representation,
                     ROOT / "models" / "representations" / params.ablation.representation)
     try:
         summary = summarize(evaluate(model, env, 1, seed, args.episodes))
     finally:
         env.close()
-    name = f"{'policies-' if args.models == 'policies' else ''}{args.cell}-{args.split}"
-    write_json(ROOT / "metrics" / "ablation_probes" / f"{name}.json",
+    write_json(ROOT / "metrics" / "ablation_probes" / f"{output_name(args)}.json",
                {"cell": args.cell, "setting": args.setting, "models": f"models/{args.models}",
                 f"{args.split}_seed": seed, **summary})
     print(f"{args.cell} on {args.split}: GT success {summary['gt_success_rate']:.3f} {summary['gt_success_ci95']}, "

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "stages"))
 
 from common import load_params  # noqa: E402
-from pepperlift.demonstrations import grasp_cycle  # noqa: E402
+from pepperlift.demonstrations import grasp_cycle, noisy_commands  # noqa: E402
 from pepperlift.env import EnvSettings, make  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
 from pepperlift.policy import grid_params  # noqa: E402
@@ -31,8 +31,7 @@ def play(env, cycle: np.ndarray, sigma: float, seed: int, rng: np.random.Generat
     env.reset(seed=seed)
     gt = False
     for step in range(1, 10_000):
-        action = np.clip(cycle[(step - 1) % len(cycle)] + rng.normal(0.0, sigma, cycle.shape[1]), -1, 1)
-        _, _, terminated, truncated, info = env.step(action.astype(np.float32))
+        _, _, terminated, truncated, info = env.step(noisy_commands(cycle, np.array([step - 1]), sigma, rng)[0])
         gt = gt or bool(info["is_success"])
         if terminated or truncated:
             return {"length": step, "predicted": bool(terminated), "gt": bool(info["is_success"]), "gt_any": gt}

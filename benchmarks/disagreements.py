@@ -31,20 +31,17 @@ sys.path.insert(0, str(ROOT / "stages"))
 
 from common import load_params  # noqa: E402
 from pepperlift.env import EnvSettings  # noqa: E402
+from pepperlift.evaluation import run_episode  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
 from pepperlift.policy import build_env, grid_params, load_policy  # noqa: E402
 from pepperlift.task import cube_held, cube_lifted  # noqa: E402
+from cube_state import in_hand_in_air  # noqa: E402
 
 
 def read_episodes(csv_path: Path) -> list[dict]:
     """The rows of an evaluation CSV, one per test episode."""
     with open(csv_path, newline="") as handle:
         return list(csv.DictReader(handle))
-
-
-def in_hand_in_air(step: dict) -> bool:
-    """The cube was lifted, off the table and touched by the hand at this step (held or not)."""
-    return step["lifted"] and not step["touches_table"] and step["hand_contacts"] > 0
 
 
 def cube_at_step(env) -> dict:
@@ -55,20 +52,18 @@ def cube_at_step(env) -> dict:
     cube = max(state.cubes, key=lambda c: c.bottom_z)
     return {"cube": cube.name, "lifted": bool(cube_lifted(cube, state.table_top_z, scene.grasp)),
             "held": bool(cube_held(cube, scene.grasp)), "touches_table": bool(cube.touches_table),
+            "in_hand_in_air": in_hand_in_air(cube, state.table_top_z, scene.grasp),
             "hand_contacts": int(cube.hand_contacts), "hand_links": int(cube.hand_links),
             "bottom_above_table": round(float(cube.bottom_z - state.table_top_z), 4)}
 
 
 def replay(model, env, seed: int) -> list[dict]:
-    """One deterministic episode from ``seed``: per step the reward, the two flags and the cube's state."""
-    observation, _ = env.reset(seed=seed)
-    steps, done = [], False
-    while not done:
-        action, _ = model.predict(observation, deterministic=True)
-        observation, reward, terminated, truncated, info = env.step(action)
-        steps.append({"reward": round(float(info["predicted_success"]), 6), "gt": bool(info["is_success"]),
-                      "ended_on_success": bool(info["ended_on_success"]), **cube_at_step(env)})
-        done = terminated or truncated
+    """One deterministic episode from ``seed`` (the evaluation's loop): per step the reward, the two flags and
+    the cube's state."""
+    steps = []
+    run_episode(model, env, seed, on_step=lambda env, info: steps.append({
+        "reward": round(float(info["predicted_success"]), 6), "gt": bool(info["is_success"]),
+        "ended_on_success": bool(info["ended_on_success"]), **cube_at_step(env)}))
     return steps
 
 
@@ -76,7 +71,7 @@ def kind(steps: list[dict]) -> str:
     """What a disagreement was (the module docstring's kinds)."""
     if any(step["gt"] for step in steps):
         return "unrewarded_lift"
-    if any(in_hand_in_air(step) and not step["held"] for step in steps):
+    if any(step["in_hand_in_air"] and not step["held"] for step in steps):
         return "lift_with_too_few_contacts"
     return "false_positive_no_lift"
 
@@ -108,7 +103,7 @@ def main() -> None:
                                      "not the same policy, reward model or machine")
                 episodes.append({"seed": int(row["seed"]), "kind": kind(steps),
                                  "max_hand_contacts_in_air": max([s["hand_contacts"] for s in steps
-                                                                  if in_hand_in_air(s)], default=0),
+                                                                  if s["in_hand_in_air"]], default=0),
                                  "max_reward": max(s["reward"] for s in steps), "steps": steps})
         finally:
             env.close()

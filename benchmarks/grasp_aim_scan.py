@@ -33,7 +33,7 @@ from pepperlift.config import DemonstrationAim  # noqa: E402
 from pepperlift.demonstrations import grasp_cycle  # noqa: E402
 from pepperlift.env import EnvSettings, make  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
-from pepperlift.task import cube_lifted  # noqa: E402
+from cube_state import in_hand_in_air  # noqa: E402
 
 
 def _pose(text: str) -> tuple[float, float, float]:
@@ -68,7 +68,7 @@ def _lifted_contacts(env, name: str, so_far: int | None) -> int | None:
     scene = env.unwrapped.scene
     state = scene.state()
     held = next(c for c in state.cubes if c.name == name)
-    if not cube_lifted(held, state.table_top_z, scene.grasp) or held.touches_table or held.hand_contacts == 0:
+    if not in_hand_in_air(held, state.table_top_z, scene.grasp):
         return so_far
     return max(held.hand_contacts, so_far or 0)
 

@@ -85,6 +85,13 @@ class Demonstrations:
                 "cloned_pairs": int(len(self.actions))}
 
 
+def noisy_commands(cycle: np.ndarray, positions: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
+    """The commands at ``positions`` of ``cycle`` (repeated from its start), each plus N(0, sigma) noise, clipped to
+    [-1, 1]: one row per position, float32."""
+    noise = rng.normal(0.0, sigma, (len(positions), cycle.shape[1]))
+    return np.clip(cycle[positions % len(cycle)] + noise, -1.0, 1.0).astype(np.float32)
+
+
 def collect(model, vec_env, cycle: list[list[float]], episodes: int, sigma: float,
             rng: np.random.Generator, max_steps: int | None = None) -> Demonstrations:
     """Play ``episodes`` noisy grasp demonstrations in ``vec_env`` into ``model.replay_buffer``.
@@ -102,8 +109,7 @@ def collect(model, vec_env, cycle: list[list[float]], episodes: int, sigma: floa
     kept: list[tuple[np.ndarray, np.ndarray]] = []
     finished = steps = successes = 0
     while finished < episodes and (max_steps is None or steps < max_steps):
-        noise = rng.normal(0.0, sigma, (n_envs, cycle_array.shape[1]))
-        actions = np.clip(cycle_array[position % len(cycle_array)] + noise, -1.0, 1.0).astype(np.float32)
+        actions = noisy_commands(cycle_array, position, sigma, rng)
         new_observations, rewards, dones, infos = vec_env.step(actions)
         next_observations = np.array(new_observations, copy=True)
         for i, done in enumerate(dones):

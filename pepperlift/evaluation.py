@@ -21,7 +21,9 @@ deterministically, so an evaluation is repeatable. Per policy we report:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -64,8 +66,10 @@ class OpenLoopPolicy:
         return self.commands[min(step, len(self.commands) - 1)], None
 
 
-def run_episode(model, env, seed: int, keep_frames: bool = False) -> Episode:
-    """One deterministic test episode from ``env.reset(seed=seed)``; frames are the reward camera's."""
+def run_episode(model, env, seed: int, keep_frames: bool = False,
+                on_step: Callable[[Any, dict], None] | None = None) -> Episode:
+    """One deterministic test episode from ``env.reset(seed=seed)``; frames are the reward camera's.
+    ``on_step(env, info)`` runs after every step (e.g. to read the simulator's state for a diagnosis)."""
     observation, info = env.reset(seed=seed)
     episode = Episode(seed)
     if keep_frames:
@@ -79,6 +83,8 @@ def run_episode(model, env, seed: int, keep_frames: bool = False) -> Episode:
         episode.gt.append(bool(info["is_success"]))
         episode.ended_on_success = bool(info["ended_on_success"])
         done = terminated or truncated
+        if on_step is not None:
+            on_step(env, info)
         if keep_frames:
             episode.frames.append(env.unwrapped.camera_frame(*env.unwrapped.settings.env.reward_camera).copy())
     return episode

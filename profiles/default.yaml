@@ -132,7 +132,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   extra_seeds:             # the reward state, the paper's idea, gets three seeds (mean and spread, not one run)
     representations: [rewards15]
     seeds: [1, 2]
-  setting: reach_pad_demos_aimed_pitch # the lever setting (ablation.settings) every cell trains with: the one that lifts,
+  setting: reach_pad_demos_aimed_pitch_s03 # the lever setting (ablation.settings) every cell trains with: the one that lifts,
                            # chosen on validation (reports/ablation.md); sb3_defaults = the paper protocol
   timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
     pixels_320x240: 120    # pixel learners: ~10 s (320x240), 1.7 s, 0.25 s per update on 2 cores
@@ -236,9 +236,15 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03}  # the aimed demonstrations but for their noise
+    reach_pad_demos_aimed_pitch_s03_bc30:  # the same with a 3x cloning weight: DDPG's show pitch drifts inward (-0.77, not -1) and hides lifts from the reward model
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03, bc_weight: 30.0}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40, bc_weight: 0.0}}
   run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
-        reach_pad_demos_aimed_pitch_s03]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30]  # the study `dvc repro ablation/dvc.yaml` runs

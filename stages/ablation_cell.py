@@ -15,6 +15,7 @@ from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import evaluate, summarize
+from pepperlift.host import cpu
 from pepperlift.io import write_json
 from pepperlift.policy import (ALGORITHMS, TrainSpec, build_env, first_gt_success, grid_params, save_policy,
                                train_policy)
@@ -57,7 +58,7 @@ def main() -> None:
                                                 "mean_episode_reward", "mean_episode_length")},
         "first_gt_success_step": first_gt_success(log.episodes),
         "demonstrations": summary["demonstrations"], "gradient_updates": summary["gradient_updates"],
-        "validation": {"seed": cfg.validation_seed, **validation},
+        "validation": {"seed": cfg.validation_seed, **validation}, "host": cpu(),
     })
     print(f"{cell}: validation GT success {validation['gt_success_rate']:.3f} "
           f"(predicted {validation['predicted_success_rate']:.3f}) over {validation['episodes']} episodes; "

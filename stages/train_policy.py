@@ -11,10 +11,9 @@ import shutil
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_cell
 from pepperlift.artifacts import ArtifactError
-from pepperlift.io import staged_folder
 from pepperlift.env import EnvSettings
 from pepperlift.host import cpu
-from pepperlift.io import write_json
+from pepperlift.io import staged_folder, write_json
 from pepperlift.policy import grid_cell, grid_params, save_policy, train_policy
 
 

@@ -174,15 +174,15 @@ def test_the_grid_lists_every_cell_once_with_its_extra_seeds(default_raw):
 def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
     default = grid_params(parse_params(yaml.safe_load(render_profile("default", ROOT / "profiles"))))
     aim = {"aim": {"shoulder_roll": -0.02, "show_pose": [-0.1, 0.6, -0.3]}}
-    assert default.policy.setting == "reach_pad_demos_aimed_pitch"
+    assert default.policy.setting == "reach_pad_demos_aimed_pitch_s03"
     assert (default.arm.action_mode, default.env.reward_history_pad) == ("reach", 0.5)
     assert default.arm.ranges["RShoulderRoll"] == (-0.35, -0.00872665)
     assert default.arm.ranges["RShoulderPitch"] == (-0.1, 1.2)  # the show pitch -0.1 is command -1
     assert dict(default.policy.hyperparameters) == {"action_noise_sigma": 0.1}
     assert default.policy.demonstrations.for_representation("rewards15") == {
-        "episodes": 40, "sigma": 0.1, "bc_steps": 2000, "critic_steps": 2000, "bc_weight": 10.0, **aim}
+        "episodes": 40, "sigma": 0.03, "bc_steps": 2000, "critic_steps": 2000, "bc_weight": 10.0, **aim}
     assert default.policy.demonstrations.for_representation("pixels_320x240") == {
-        "episodes": 2, "sigma": 0.1, "bc_steps": 200, "critic_steps": 0, "bc_weight": 10.0, **aim}
+        "episodes": 2, "sigma": 0.03, "bc_steps": 200, "critic_steps": 0, "bc_weight": 10.0, **aim}
     raw_paper = parse_params(yaml.safe_load(render_profile("paper", ROOT / "profiles")))
     paper = grid_params(raw_paper)
     assert paper == raw_paper and paper.policy.setting == "sb3_defaults"

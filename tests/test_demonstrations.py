@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pepperlift.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, pretrain
+from pepperlift.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, noisy_commands, pretrain
 from pepperlift.env import make
 from pepperlift.evaluation import OpenLoopPolicy
 from pepperlift.policy import TrainSpec, load_policy, make_vec_env, save_policy, train_policy
@@ -34,6 +34,17 @@ def test_grasp_cycle_is_the_demo_grasp_as_normalised_reach_commands(smoke_params
     assert grasp_cycle(smoke_params.demo, delta) == [list(map(float, c)) for c in DELTA_GRASP]
     with pytest.raises(ValueError, match="action_mode reach or delta, got 'incremental'"):
         grasp_cycle(smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "incremental"}))
+
+
+def test_noisy_commands_add_the_rng_stream_to_the_cycle_and_clip():
+    cycle = np.array([[0.0, 0.5, -0.5, 0.9], [0.2, 0.2, 0.2, 0.2]])
+    commands = noisy_commands(cycle, np.array([0, 3, 1]), 0.1, np.random.default_rng(7))
+    noise = np.random.default_rng(7).normal(0.0, 0.1, (3, 4))
+    assert commands.dtype == np.float32 and commands.shape == (3, 4)
+    np.testing.assert_array_equal(commands, np.clip(cycle[[0, 1, 1]] + noise, -1, 1).astype(np.float32))
+    assert noisy_commands(cycle, np.array([2]), 5.0, np.random.default_rng(0)).max() <= 1.0
+    np.testing.assert_array_equal(noisy_commands(cycle, np.array([1]), 0.0, np.random.default_rng(0)),
+                                  cycle[[1]].astype(np.float32))
 
 
 def test_collect_fills_the_buffer_and_keeps_only_what_the_reward_model_ended(env_settings, resources):

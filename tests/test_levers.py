@@ -9,7 +9,7 @@ import pytest
 from pepperlift.joints import ARM_JOINTS
 from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, winner
 from pepperlift.env import EnvSettings, env_deviations, make
-from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, summarize, wilson_interval
+from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, run_episode, summarize, wilson_interval
 from pepperlift.representations import wrap
 from pepperlift.reward import tempered_probability
 from pepperlift.scene import GrabLiftScene
@@ -105,10 +105,14 @@ def test_evaluation_scores_a_scripted_grasp_1_and_holding_still_0(env_settings, 
                                                         ARM_JOINTS])])
         grasped = summarize(evaluate(grasp, env, 1, 2, min_episodes=4))  # seeds 2..5
         held = summarize(evaluate(still, env, 1, 2, min_episodes=2))
+        seen = []  # on_step sees every step's info, after the step, in order
+        watched = run_episode(grasp, env, 2,
+                              on_step=lambda e, info: seen.append((e is env, bool(info["is_success"]))))
     finally:
         env.close()
     assert grasped["episodes"] == 4 and grasped["gt_success_rate"] == 1.0
     assert held["episodes"] == 2 and held["gt_success_rate"] == 0.0
+    assert seen == [(True, gt) for gt in watched.gt] and watched.gt[-1]
 
 
 def test_deviations_name_every_lever_that_is_on(smoke_params):

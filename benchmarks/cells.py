@@ -1,0 +1,47 @@
+"""What the benchmarks that replay one trained cell share: its arguments, its folder, its episode seeds and
+the name of what they write. Off the training path: nothing in the pipeline imports it."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def add_cell_arguments(parser: argparse.ArgumentParser, episodes: int) -> None:
+    """``--setting``, ``--cell``, ``--episodes`` (default ``episodes``), ``--models`` and ``--split``."""
+    parser.add_argument("--setting", required=True, help="the ablation setting the cell was trained with")
+    parser.add_argument("--cell", required=True, help="a folder name under models/<models>/")
+    parser.add_argument("--episodes", type=int, default=episodes)
+    parser.add_argument("--models", choices=("ablation", "policies"), default="ablation",
+                        help="models/ablation (a study cell, default) or models/policies (the main pipeline's)")
+    parser.add_argument("--split", choices=("test", "validation"), default="test")
+
+
+def parse_cell_arguments(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    """The parsed arguments, refusing ``--episodes`` < 1 and a cell with no folder before anything runs."""
+    args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    folder = ROOT / "models" / args.models
+    if not (folder / args.cell).is_dir():
+        cells = sorted(path.name for path in folder.glob("*") if path.is_dir())
+        parser.exit(2, f"error: no cell {args.cell!r} under models/{args.models}/ (there: {cells}); run "
+                       f"`dvc repro{' ablation/dvc.yaml' if args.models == 'ablation' else ''}` or `dvc pull` first\n")
+    return args
+
+
+def cell_folder(args: argparse.Namespace) -> Path:
+    """models/<models>/<cell>."""
+    return ROOT / "models" / args.models / args.cell
+
+
+def first_seed(params, split: str) -> int:
+    """The first episode seed of ``split``: the evaluation's for test, the ablation study's for validation."""
+    return params.evaluation.seed if split == "test" else params.ablation.validation_seed
+
+
+def output_name(args: argparse.Namespace) -> str:
+    """[policies-]<cell>-<split>: the file stem a benchmark writes for this cell."""
+    return f"{'policies-' if args.models == 'policies' else ''}{args.cell}-{args.split}"
