@@ -418,6 +418,66 @@ stages:
       representation: ${policy.extra_seeds.representations}
       seed: ${policy.extra_seeds.seeds}
 
+  # Each filmed representation's cells (evaluation.filmstrip_representations; the extra seeds too) replay their
+  # first GT-successful and first failed test episode into reports/filmstrips/<cell>/ (committed, cache: false).
+  film_policy: &film_policy
+    matrix:
+      algo: ${policy.algorithms}
+      representation: ${evaluation.filmstrip_representations}
+      seed: ${policy.seeds}
+    cmd: python stages/film_policy.py --algo ${item.algo} --representation ${item.representation} --seed ${item.seed}
+    deps:
+      - stages/film_policy.py
+      - stages/common.py
+      - pepperlift/artifacts.py
+      - pepperlift/classifier.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/demonstrations.py
+      - pepperlift/encoders.py
+      - pepperlift/env.py
+      - pepperlift/evaluation.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/pca.py
+      - pepperlift/policy.py
+      - pepperlift/report.py
+      - pepperlift/representations.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
+      - pepperlift/scene.py
+      - pepperlift/sheets.py
+      - pepperlift/sim.py
+      - pepperlift/task.py
+      - pepperlift/timing.py
+      - pepperlift/assets
+      - models/reward
+      - models/representations/${item.representation}
+      - models/policies/${item.algo}-${item.representation}-s${item.seed}
+      - reports/eval/${item.algo}-${item.representation}-s${item.seed}.csv
+    params:
+      - scene
+      - camera
+      - arm
+      - grasp
+      - env
+      - reward.runtime
+      - policy.torch_threads
+      - policy.setting
+      - ablation.settings.${policy.setting}
+      - evaluation.filmstrip_columns
+    outs:
+      - reports/filmstrips/${item.algo}-${item.representation}-s${item.seed}:
+          cache: false
+
+  film_policy_extra_seeds:
+    <<: *film_policy
+    matrix:
+      algo: ${policy.algorithms}
+      representation: ${policy.extra_seeds.representations}
+      seed: ${policy.extra_seeds.seeds}
+
   report:
     cmd: python stages/report.py
     deps:
@@ -448,10 +508,9 @@ stages:
       - pepperlift/timing.py
       - pepperlift/assets
       - models/reward
-      - models/representations
-      - models/policies
       - metrics/eval
       - reports/eval
+      - reports/policies
     params:
       - profile
       - scene
@@ -465,8 +524,6 @@ stages:
       - evaluation
     outs:
       - reports/results.md:
-          cache: false
-      - reports/filmstrips:
           cache: false
       - metrics/results.json:
           cache: false

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import platform
+from pathlib import Path
 
 import numpy as np
 from PIL import Image
@@ -105,13 +107,39 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
 
 
 def filmstrip(frames: list[np.ndarray], rewards: list[float], gt: list[bool], columns: int,
-              title: str) -> Image.Image:
-    """One test episode: each frame captioned with its step and predicted reward (the paper's Figs. 3-4)."""
-    tiles = [(frames[0], f"{title} start", (60, 60, 60))]
+              seed: int) -> Image.Image:
+    """One test episode (reset with ``seed``): each frame captioned with its step and predicted reward, GT where
+    the ground truth held (the paper's Figs. 3-4)."""
+    tiles = [(frames[0], f"seed {seed} start", (60, 60, 60))]
     for step, (frame, reward, success) in enumerate(zip(frames[1:], rewards, gt), start=1):
         tiles.append((frame, f"{step:02d} r={reward:.4f}{' GT' if success else ''}",
                       SUCCESS_COLOUR if success else (60, 60, 60)))
     return captioned_grid(tiles, columns, caption_height=14, text_offset=(3, 1))
+
+
+def film_seeds(rows: list[dict]) -> dict[str, int]:
+    """The episode seeds to film from a cell's test-episode rows (``reports/eval/<cell>.csv``): the first
+    GT-successful and the first failed episode, each only where there is one."""
+    seeds = {}
+    for outcome, flag in (("success", "1"), ("failure", "0")):
+        seed = next((int(row["seed"]) for row in rows if row["gt_success"] == flag), None)
+        if seed is not None:
+            seeds[outcome] = seed
+    return seeds
+
+
+def training_curve(plots: Path) -> list[tuple[int, float]]:
+    """(timesteps, episode reward) per training episode from a cell's committed DVCLive plots folder
+    (``reports/policies/<cell>/plots/metrics``: ``timesteps.tsv`` and ``train/episode_reward.tsv``)."""
+    def column(name: str, field: str) -> dict[int, str]:
+        with open(plots / name, newline="") as handle:
+            return {int(row["step"]): row[field] for row in csv.DictReader(handle, delimiter="\t")}
+
+    timesteps = column("timesteps.tsv", "timesteps")
+    rewards = column("train/episode_reward.tsv", "episode_reward")
+    if timesteps.keys() != rewards.keys():
+        raise ValueError(f"{plots}: timesteps.tsv and train/episode_reward.tsv have different episodes")
+    return [(int(float(timesteps[step])), float(rewards[step])) for step in sorted(timesteps)]
 
 
 def success_plot(cells: dict, algorithms, representations, path) -> None:
@@ -235,9 +263,11 @@ def results_markdown(params, cells: dict, filmed: dict, reward_model: dict, pape
     lines += ["Embeddings: EfficientNet-Lite0 (ImageNet, 1280-d) unless `representations.embedding.backbone` is "
               "resnet50; the paper used Keras ResNet50 (2048-d), whose weights cannot be downloaded here.", "",
               "Plots: `reports/results/training_curves.png`, `reports/results/test_curves.png`, "
-              "`reports/results/success_by_representation.png`. Filmstrips (best policy: its first GT-successful "
-              "and first failed test episode, each frame captioned with its reward, GT = ground truth held): "
-              + ", ".join(f"`reports/filmstrips/{rep}-{outcome}.png` ({info['cell']})" for rep, info in filmed.items()
-                          for outcome in ("success", "failure") if outcome in info) + ".",
+              "`reports/results/success_by_representation.png`. Filmstrips (stage `film_policy`: a policy's first "
+              "GT-successful and first failed test episode, each frame captioned with its reward, GT = ground truth "
+              "held), of the best policy of each filmed representation: "
+              + ", ".join(f"`{info['folder']}/{outcome}.png` ({rep}, seed {info[outcome]})"
+                          for rep, info in filmed.items() for outcome in ("success", "failure") if outcome in info)
+              + ".",
               "", f"Machine: {platform.machine()}, Python {platform.python_version()}.", ""]
     return "\n".join(lines)

@@ -1,8 +1,11 @@
-"""Stage report: the paper's Table 1 beside ours, plots and episode filmstrips.
+"""Stage report: the paper's Table 1 beside ours, plots, and where each representation's filmstrips are.
 
-Reads metrics/eval/<cell>.json of every grid cell and writes metrics/results.json,
-metrics/headline/<algo>-<representation>.json (what `dvc metrics show` prints), reports/results.md,
-reports/results/*.png|csv and reports/filmstrips/<representation>.png.
+Reads only small committed files and the reward model's manifest: metrics/eval/<cell>.json and
+reports/eval/<cell>.csv of every grid cell, each cell's training log (reports/policies/<cell>/plots), and
+models/reward/manifest.json. No policy is loaded, so a cell evaluated and committed never has to be
+trained again for the report. Writes metrics/results.json, metrics/headline/<algo>-<representation>.json
+(what `dvc metrics show` prints), reports/results.md and reports/results/*.png|csv. The filmstrips
+themselves are the film_policy stages' (reports/filmstrips/<cell>/).
 """
 
 from __future__ import annotations
@@ -12,16 +15,21 @@ import csv
 import json
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
-from pepperlift.artifacts import ArtifactError
-from pepperlift.env import EnvSettings
-from pepperlift.evaluation import run_episode
 from pepperlift.host import cpu
-from pepperlift.io import atomic_write_bytes, staged_folder, write_json, write_png
-from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, build_env, grid_params, load_policy
-from pepperlift.report import (aggregate, best_run, curves_plot, filmstrip, headline, results_markdown,
-                               reward_model_summary, success_csv, success_plot)
+from pepperlift.io import atomic_write_bytes, staged_folder, write_json
+from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, grid_params
+from pepperlift.report import (aggregate, best_run, curves_plot, film_seeds, headline, results_markdown,
+                               reward_model_summary, success_csv, success_plot, training_curve)
 
 OUT = ROOT / "reports" / "results"
+
+
+def _by_representation(curves: list[tuple]) -> dict:
+    """representation -> "<algo> s<seed>" -> points, from (TrainSpec, points) pairs."""
+    grouped: dict = {}
+    for spec, points in curves:
+        grouped.setdefault(spec.representation, {})[f"{spec.algorithm} s{spec.seed}"] = points
+    return grouped
 
 
 def _read_csv(path) -> list[dict]:
@@ -29,41 +37,13 @@ def _read_csv(path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
-def _curves(specs, csv_of, x: str) -> dict:
-    """representation -> "<algo> s<seed>" -> [(x, episode reward)] from each cell's CSV (``csv_of(spec)``)."""
-    curves: dict = {}
-    for spec in specs:
-        curves.setdefault(spec.representation, {})[f"{spec.algorithm} s{spec.seed}"] = [
-            (int(row[x]), float(row["reward"])) for row in _read_csv(csv_of(spec))]
-    return curves
-
-
-def _film(params, evaluations: list[dict], settings) -> dict:
-    """Filmstrips of the best policy of each filmed representation: its first GT success and failure."""
+def _filmed(params, evaluations: list[dict]) -> dict:
+    """Per filmed representation: its best cell, that cell's filmstrip folder and the episode seeds it films."""
     filmed = {}
     for rep in params.evaluation.filmstrip_representations:
-        best = best_run([e for e in evaluations if e["representation"] == rep])
-        rows = _read_csv(ROOT / "reports" / "eval" / f"{best['cell']}.csv")
-        try:
-            model, _ = load_policy(ROOT / "models" / "policies" / best["cell"])
-        except ArtifactError as error:
-            fail(error)
-        env = build_env(settings, rep, ROOT / "models" / "representations" / rep)
-        filmed[rep] = {"cell": best["cell"]}
-        try:
-            for outcome, flag in (("success", "1"), ("failure", "0")):
-                seed = next((int(r["seed"]) for r in rows if r["gt_success"] == flag), None)
-                if seed is None:  # no test episode with this outcome
-                    continue
-                episode = run_episode(model, env, seed, keep_frames=True)
-                write_png(ROOT / "reports" / "filmstrips" / f"{rep}-{outcome}.png",
-                          filmstrip(episode.frames, episode.rewards, episode.gt, params.evaluation.filmstrip_columns,
-                                    f"{best['cell']} seed {seed}"))
-                filmed[rep][outcome] = {"episode_seed": seed, "length": episode.length,
-                                        "gt_success": episode.gt_success,
-                                        "rewards": [round(r, 6) for r in episode.rewards]}
-        finally:
-            env.close()
+        cell = best_run([e for e in evaluations if e["representation"] == rep])["cell"]
+        seeds = film_seeds(_read_csv(ROOT / "reports" / "eval" / f"{cell}.csv"))
+        filmed[rep] = {"cell": cell, "folder": f"reports/filmstrips/{cell}", **seeds}
     return filmed
 
 
@@ -79,15 +59,21 @@ def main() -> None:
         fail(f"cannot read an evaluation: {error}")
     cells = aggregate(evaluations, cfg.algorithms, cfg.representations)
 
-    curves_plot(_curves(specs, lambda spec: ROOT / "models" / "policies" / spec.name / "episodes.csv", "timesteps"),
-                cfg.representations, OUT / "training_curves.png", "Training: episode reward", "timesteps")
-    curves_plot(_curves(specs, lambda spec: ROOT / "reports" / "eval" / f"{spec.name}.csv", "episode"),
-                cfg.representations, OUT / "test_curves.png", "Testing (deterministic actions): episode reward",
-                "test episode")
+    try:
+        training = [(spec, training_curve(ROOT / "reports" / "policies" / spec.name / "plots" / "metrics"))
+                    for spec in specs]
+        testing = [(spec, [(int(row["episode"]), float(row["reward"]))
+                           for row in _read_csv(ROOT / "reports" / "eval" / f"{spec.name}.csv")]) for spec in specs]
+    except (OSError, KeyError, ValueError) as error:
+        fail(f"cannot read a training log or test episodes: {error}")
+    curves_plot(_by_representation(training), cfg.representations, OUT / "training_curves.png",
+                "Training: episode reward", "timesteps")
+    curves_plot(_by_representation(testing), cfg.representations, OUT / "test_curves.png",
+                "Testing (deterministic actions): episode reward", "test episode")
     success_plot(cells, cfg.algorithms, cfg.representations, OUT / "success_by_representation.png")
     atomic_write_bytes(OUT / "success_by_representation.csv", success_csv(cells))
 
-    filmed = _film(params, evaluations, EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1))
+    filmed = _filmed(params, evaluations)
     reward_model = reward_model_summary(json.loads((ROOT / "models" / "reward" / "manifest.json").read_text()))
     write_json(ROOT / "metrics" / "results.json", {
         "profile": params.profile, "setting": cfg.setting, "cells": cells, "filmstrips": filmed, "reward_model": reward_model,

@@ -10,6 +10,7 @@ and a rebuild from scratch (which works on its own copy). Each check's time is p
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import math
@@ -193,14 +194,28 @@ def test_results_have_the_full_schema_and_the_report_every_cell(repo):
     assert results["host"] == cpu()  # where the figures were computed (TensorFlow differs by CPU)
     for name in ("training_curves.png", "test_curves.png", "success_by_representation.png"):
         assert (root / "reports" / "results" / name).stat().st_size > 1000
-    for rep in params["evaluation"]["filmstrip_representations"]:
-        filmed = results["filmstrips"][rep]
+    film_stages = {s for s in stage_names(root) if s.startswith("film_policy")}
+    assert film_stages == {f"film_policy@{a}-{r}-{s}" for a in params["policy"]["algorithms"]
+                           for r in params["evaluation"]["filmstrip_representations"] for s in params["policy"]["seeds"]}
+    lock = yaml.safe_load((root / "dvc.lock").read_text())["stages"]
+    for stage in film_stages:
+        folder = root / lock[stage]["outs"][0]["path"]
+        filmed = json.loads((folder / "episodes.json").read_text())
+        with open(root / "reports" / "eval" / f"{filmed['cell']}.csv", newline="") as handle:
+            rows = list(csv.DictReader(handle))
         outcomes = {o for o in ("success", "failure") if o in filmed}
         assert outcomes, filmed  # every test episode is one or the other
         for outcome in ("success", "failure"):
-            assert (root / "reports" / "filmstrips" / f"{rep}-{outcome}.png").is_file() == (outcome in outcomes)
-            if outcome in outcomes:
-                assert filmed[outcome]["gt_success"] == (outcome == "success")
+            assert (folder / f"{outcome}.png").is_file() == (outcome in outcomes)
+            if outcome in outcomes:  # the replay is the evaluation's episode: same outcome, same length
+                row = next(r for r in rows if int(r["seed"]) == filmed[outcome]["episode_seed"])
+                assert filmed[outcome]["gt_success"] == (outcome == "success") == (row["gt_success"] == "1")
+                assert filmed[outcome]["length"] == int(row["length"])
+    for rep in params["evaluation"]["filmstrip_representations"]:  # the report names the best cell's strips
+        named = results["filmstrips"][rep]
+        assert named["folder"] == f"reports/filmstrips/{named['cell']}" and named["cell"] in report
+        for outcome in ("success", "failure"):
+            assert (outcome in named) == (root / named["folder"] / f"{outcome}.png").is_file()
 
 
 def test_every_trained_policy_loads_and_acts(repo):

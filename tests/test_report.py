@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from pepperlift.report import aggregate, best_run, table_markdown
+import numpy as np
+
+from pepperlift.report import aggregate, best_run, film_seeds, filmstrip, table_markdown, training_curve
 
 
 def _evaluation(seed: int, gt: float, task: float, reward: float, representation: str = "rewards15") -> dict:
@@ -39,3 +41,30 @@ def test_best_run_breaks_ties_on_task_success_then_reward_then_the_lowest_seed()
 def test_aggregate_names_a_missing_cell():
     with pytest.raises(ValueError, match="no result for representation 'pca50' x td3"):
         aggregate([_evaluation(0, 0.5, 1.0, 1.0)], ["td3"], ["rewards15", "pca50"])
+
+
+def test_film_seeds_are_the_first_success_and_the_first_failure_where_there_are_any():
+    rows = [{"seed": "100000", "gt_success": "0"}, {"seed": "100001", "gt_success": "1"},
+            {"seed": "100002", "gt_success": "1"}, {"seed": "100003", "gt_success": "0"}]
+    assert film_seeds(rows) == {"success": 100001, "failure": 100000}
+    assert film_seeds(rows[1:3]) == {"success": 100001}
+    assert film_seeds([]) == {}
+
+
+def test_training_curve_pairs_timesteps_with_episode_rewards_by_step(tmp_path):
+    (tmp_path / "train").mkdir()
+    (tmp_path / "timesteps.tsv").write_text("step\ttimesteps\n0\t50\n1\t63\n2\t113\n")
+    (tmp_path / "train" / "episode_reward.tsv").write_text("step\tepisode_reward\n1\t0.25\n0\t1.5\n2\t0.000123\n")
+    assert training_curve(tmp_path) == [(50, 1.5), (63, 0.25), (113, 0.000123)]
+    (tmp_path / "train" / "episode_reward.tsv").write_text("step\tepisode_reward\n0\t1.5\n")
+    with pytest.raises(ValueError, match="different episodes"):
+        training_curve(tmp_path)
+
+
+def test_filmstrip_has_one_tile_per_frame_in_rows_of_columns():
+    frames = [np.full((24, 32, 3), 40 * i, np.uint8) for i in range(5)]  # the reset frame and four steps
+    sheet = filmstrip(frames, [0.1, 0.2, 0.9, 0.99], [False, False, True, True], columns=3, seed=100004)
+    small = filmstrip(frames[:2], [0.1], [False], columns=3, seed=100004)
+    assert sheet.width == small.width == 3 * 32 and sheet.height == 2 * small.height  # 5 tiles: 2 rows of 3
+    other_seed = filmstrip(frames, [0.1, 0.2, 0.9, 0.99], [False, False, True, True], columns=3, seed=7)
+    assert np.asarray(other_seed).tolist() != np.asarray(sheet).tolist()  # the first caption names the seed
