@@ -37,13 +37,13 @@ def _read_csv(path) -> list[dict]:
         return list(csv.DictReader(handle))
 
 
-def _filmed(params, evaluations: list[dict]) -> dict:
-    """Per filmed representation: its best cell, that cell's filmstrip folder and the episode seeds it films."""
+def _filmed(params, evaluations: list[dict], episodes: dict[str, list[dict]]) -> dict:
+    """Per filmed representation: its best cell, that cell's filmstrip folder and the episode seeds it films
+    (``episodes``: cell -> its test-episode rows)."""
     filmed = {}
     for rep in params.evaluation.filmstrip_representations:
         cell = best_run([e for e in evaluations if e["representation"] == rep])["cell"]
-        seeds = film_seeds(_read_csv(ROOT / "reports" / "eval" / f"{cell}.csv"))
-        filmed[rep] = {"cell": cell, "folder": f"reports/filmstrips/{cell}", **seeds}
+        filmed[rep] = {"cell": cell, "folder": f"reports/filmstrips/{cell}", **film_seeds(episodes[cell])}
     return filmed
 
 
@@ -62,8 +62,9 @@ def main() -> None:
     try:
         training = [(spec, training_curve(ROOT / "reports" / "policies" / spec.name / "plots" / "metrics"))
                     for spec in specs]
-        testing = [(spec, [(int(row["episode"]), float(row["reward"]))
-                           for row in _read_csv(ROOT / "reports" / "eval" / f"{spec.name}.csv")]) for spec in specs]
+        episodes = {spec.name: _read_csv(ROOT / "reports" / "eval" / f"{spec.name}.csv") for spec in specs}
+        testing = [(spec, [(int(row["episode"]), float(row["reward"])) for row in episodes[spec.name]])
+                   for spec in specs]
     except (OSError, KeyError, ValueError) as error:
         fail(f"cannot read a training log or test episodes: {error}")
     curves_plot(_by_representation(training), cfg.representations, OUT / "training_curves.png",
@@ -73,7 +74,7 @@ def main() -> None:
     success_plot(cells, cfg.algorithms, cfg.representations, OUT / "success_by_representation.png")
     atomic_write_bytes(OUT / "success_by_representation.csv", success_csv(cells))
 
-    filmed = _filmed(params, evaluations)
+    filmed = _filmed(params, evaluations, episodes)
     reward_model = reward_model_summary(json.loads((ROOT / "models" / "reward" / "manifest.json").read_text()))
     write_json(ROOT / "metrics" / "results.json", {
         "profile": params.profile, "setting": cfg.setting, "cells": cells, "filmstrips": filmed, "reward_model": reward_model,
