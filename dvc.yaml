@@ -331,6 +331,7 @@ stages:
       - policy.timesteps.${item.representation}
       - policy.hyperparameters
       - policy.demonstrations
+      - policy.selection
       - policy.n_envs
       - policy.replay_buffer_gb
       - policy.torch_threads
@@ -396,6 +397,7 @@ stages:
       - policy.timesteps.${item.representation}
       - policy.hyperparameters
       - policy.demonstrations
+      - policy.selection
       - policy.torch_threads
       - policy.setting
       - ablation.settings.${policy.setting}

@@ -91,7 +91,7 @@ policy:
   extra_seeds:
     representations: [rewards15]
     seeds: [1, 2]
-  setting: reach_pad_demos_aimed_pitch_s03
+  setting: reach_pad_demos_aimed_pitch_s03_retry_select
   timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 2500,
     pca50: 2500, rewards15: 10000}
   hyperparameters: {}
@@ -105,6 +105,7 @@ policy:
     critic_steps: 2000
     bc_weight: 1.0
     per_representation: {}
+  selection: {every: 0, episodes: 20, seed: 300000}
 evaluation:
   timesteps: 500
   min_episodes: {pixels_320x240: 20, pixels_160x120: 20, pixels_80x60: 20, embeddings: 20,
@@ -241,6 +242,70 @@ ablation:
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
+    reach_pad_demos_aimed_pitch_s03_retry:
+      arm:
+        action_mode: reach
+        ranges:
+          RShoulderPitch: [-0.1, 1.2]
+          RShoulderRoll: [-0.35, -0.00872665]
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          bc_weight: 10.0
+          aim:
+            shoulder_roll: -0.02
+            show_pose: [-0.1, 0.6, -0.3]
+            retry_rolls: [-0.065, -0.00872665]
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+          sigma: 0.03
+    reach_pad_demos_aimed_pitch_s03_select:
+      arm:
+        action_mode: reach
+        ranges:
+          RShoulderPitch: [-0.1, 1.2]
+          RShoulderRoll: [-0.35, -0.00872665]
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          bc_weight: 10.0
+          aim:
+            shoulder_roll: -0.02
+            show_pose: [-0.1, 0.6, -0.3]
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+          sigma: 0.03
+        selection: {every: 2000}
+    reach_pad_demos_aimed_pitch_s03_retry_select:
+      arm:
+        action_mode: reach
+        ranges:
+          RShoulderPitch: [-0.1, 1.2]
+          RShoulderRoll: [-0.35, -0.00872665]
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations:
+          episodes: 40
+          bc_weight: 10.0
+          aim:
+            shoulder_roll: -0.02
+            show_pose: [-0.1, 0.6, -0.3]
+            retry_rolls: [-0.065, -0.00872665]
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+          sigma: 0.03
+        selection: {every: 2000}
     reach_pad_demos_nobc:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -248,4 +313,5 @@ ablation:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {episodes: 40, bc_weight: 0.0}
   run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
-    reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30]
+    reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
+    reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select]

@@ -48,6 +48,7 @@ stages:
       - reward.runtime
       - policy.hyperparameters
       - policy.demonstrations
+      - policy.selection
       - policy.n_envs
       - policy.replay_buffer_gb
       - policy.torch_threads

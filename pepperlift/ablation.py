@@ -57,6 +57,8 @@ def aggregate(cells: list[dict], settings: list[str], algorithms: list[str],
                 **{figure: _stats([c["validation"][figure] for c in runs]) for figure in FIGURES},
                 "train_gt_success_rate": _stats([c["train"]["gt_success_rate"] for c in runs]),
                 "first_gt_success_step": firsts,
+                # policy.selection: the training step of the actor each seed kept (None: its last actor).
+                "kept_step": [(c.get("selection") or {}).get("chosen_step") for c in runs],
                 "train_seconds": _stats([c["train_seconds"] for c in runs]),
             }
             if reward_models is not None:
@@ -104,15 +106,16 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
         "predicted = episodes the reward model ended; disagreement = episodes where the two differ.",
         "",
         "| setting | algorithm | GT success % | predicted success % | disagreement % | first GT success (step, per seed) "
-        "| train s (mean) | overrides |",
-        "|---|---|---|---|---|---|---|---|",
+        "| actor kept (step, per seed) | train s (mean) | overrides |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows.values():
         firsts = ", ".join("–" if f is None else str(f) for f in row["first_gt_success_step"])
+        kept = ", ".join("last" if k is None else str(k) for k in row.get("kept_step", [None] * len(row["seeds"])))
         lines.append(f"| {row['setting']}{'' if _current(row) else ' †'}"
                      f"{' **(chosen)**' if row['setting'] == chosen else ''} | "
                      f"{row['algorithm'].upper()} | {_pct(row['gt_success_rate'])} | "
-                     f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | {firsts} | "
+                     f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | {firsts} | {kept} | "
                      f"{row['train_seconds']['mean']:.0f} | `{row['overrides'] or 'SB3 defaults, paper protocol'}` |")
     lines += [""]
     stale = [row for row in rows.values() if not _current(row)]

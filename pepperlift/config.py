@@ -321,6 +321,18 @@ class DemonstrationAim(_Strict):
                                         description="RShoulderRoll of the descent and the close (unset = demo.shoulder_roll)")
     show_pose: tuple[float, float, float] | None = Field(
         default=None, description="(RShoulderPitch, RElbowRoll, RShoulderRoll) the lift goes to (unset = SHOW_POSE)")
+    retry_rolls: tuple[float, ...] = Field(
+        default=(), max_length=8,
+        description="RShoulderRoll of the second, third, ... attempt after a lift the reward model did not end "
+                    "(then the cycle starts again); () = every attempt at shoulder_roll")
+
+    @model_validator(mode="after")
+    def _retry_rolls(self) -> DemonstrationAim:
+        low, high = ARM_LIMITS["RShoulderRoll"]
+        stray = [roll for roll in self.retry_rolls if not low <= roll <= high]
+        if stray:
+            raise ValueError(f"retry_rolls: {stray} outside RShoulderRoll's limits [{low:g}, {high:g}]")
+        return self
 
 
 class DemonstrationsConfig(_Strict):
@@ -344,8 +356,18 @@ class DemonstrationsConfig(_Strict):
             return {}
         own = self.per_representation.get(name)
         sizes = own.model_dump(exclude_none=True) if own else {}
-        aim = self.aim.model_dump(mode="json", exclude_none=True)
+        aim = self.aim.model_dump(mode="json", exclude_defaults=True)  # only what a setting aims
         return {**self.model_dump(exclude={"per_representation", "aim"}), **sizes, **({"aim": aim} if aim else {})}
+
+
+class SelectionConfig(_Strict):
+    """Checkpoint selection during training, in the manner of SB3's ``EvalCallback``: every ``every`` steps the
+    actor plays ``episodes`` deterministic episodes (seeded ``seed + k``, neither test nor validation seeds) and
+    the cell keeps the checkpoint the **reward model** ended most of (ties: the later one). ``every: 0`` = off."""
+
+    every: int = Field(ge=0, le=10_000_000, description="training steps between checkpoints scored; 0 = off")
+    episodes: int = Field(ge=1, le=1000, description="deterministic episodes that score each checkpoint")
+    seed: int = Field(ge=0, description="episode k of a scoring resets with seed + k")
 
 
 class ExtraSeedsConfig(_Strict):
@@ -370,6 +392,8 @@ class PolicyConfig(_Strict):
     setting: str = Field(description="the lever setting of ablation.settings merged over arm, env and policy for "
                                      "every cell (sb3_defaults = {} = the paper protocol)")
     extra_seeds: ExtraSeedsConfig
+    selection: SelectionConfig = Field(default_factory=lambda: SelectionConfig(every=0, episodes=20, seed=300_000),
+                                       description="keep the best checkpoint by predicted success (a lever; off)")
 
     def cells(self) -> list[tuple[str, str, int]]:
         """Every (algorithm, representation, seed) of the grid, extra seeds included."""
@@ -503,6 +527,9 @@ class Params(_Strict):
             self._aim_within_ranges()
         if self.ablation.validation_seed == self.evaluation.seed:
             raise ValueError("ablation.validation_seed: must differ from evaluation.seed (test seeds stay unseen)")
+        if self.policy.selection.seed in (self.evaluation.seed, self.ablation.validation_seed):
+            raise ValueError("policy.selection.seed: must differ from evaluation.seed and ablation.validation_seed "
+                             "(a checkpoint is never chosen on the episodes that score it)")
         for name in self.evaluation.filmstrip_representations:
             if name not in self.policy.representations:
                 raise ValueError(f"evaluation.filmstrip_representations: {name!r} is not trained "
@@ -514,6 +541,7 @@ class Params(_Strict):
         """ValueError naming each aimed joint angle that ``arm.ranges`` cannot command (or a mode without aim)."""
         aim = self.policy.demonstrations.aim
         named = [] if aim.shoulder_roll is None else [("shoulder_roll", "RShoulderRoll", aim.shoulder_roll)]
+        named += [(f"retry_rolls[{i}]", "RShoulderRoll", roll) for i, roll in enumerate(aim.retry_rolls)]
         if aim.show_pose is not None:
             named += [("show_pose", joint, angle)
                       for joint, angle in zip(("RShoulderPitch", "RElbowRoll", "RShoulderRoll"), aim.show_pose)]

@@ -6,7 +6,8 @@ probability of about 2e-4. The lever, in the manner of DDPGfD (Vecerik et al. 20
 "Overcoming exploration with demonstrations" (Nair et al. 2018):
 
 1. :func:`collect` plays ``episodes`` demonstrations in the training envs: the demo's grasp
-   (:func:`grasp_cycle`, repeated after a failed lift) with Gaussian noise on every command. Their
+   (:func:`grasp_cycle`, repeated after a failed lift, each retry at its own roll when the aim has
+   ``retry_rolls``) with Gaussian noise on every command. Their
    transitions, rewarded by the reward model like any other, go into the replay buffer and count
    against the training budget;
 2. :func:`pretrain` clones the commands of the demonstrations that the **reward model** ended as a
@@ -36,23 +37,26 @@ DELTA_GRASP = ([[1, 0, 0, 0]] * 2 + [[0, 0, -1, 0]] * 2 + [[-1, 0, 0, 0]] * 4 + 
 
 
 def grasp_angles(demo, aim=None) -> list[list[float]]:
-    """The demo's grasp as three reach targets (joint angles): descend open, close, lift and show.
+    """The demo's grasp as reach targets (joint angles), three per attempt: descend open, close, lift and show.
 
     ``aim`` (a ``DemonstrationAim``, optional) moves where the grasp closes (its shoulder roll) and the
-    pose it shows the cube in; unset fields keep the demo's values and :data:`SHOW_POSE`.
+    pose it shows the cube in; unset fields keep the demo's values and :data:`SHOW_POSE`. Its
+    ``retry_rolls`` add one attempt each, closing at that roll (a retry after a lift nobody rewarded).
     """
     roll = demo.shoulder_roll if aim is None or aim.shoulder_roll is None else aim.shoulder_roll
     show = SHOW_POSE if aim is None or aim.show_pose is None else aim.show_pose
     pitch, elbow, show_roll = show
-    return [[demo.grasp_pitch, demo.elbow_roll, demo.open_hand, roll],
-            [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, roll],
-            [pitch, elbow, demo.closed_hand, show_roll]]
+    rolls = [roll, *(() if aim is None else aim.retry_rolls)]
+    return [target for attempt in rolls for target in (
+        [demo.grasp_pitch, demo.elbow_roll, demo.open_hand, attempt],
+        [demo.grasp_pitch, demo.elbow_roll, demo.closed_hand, attempt],
+        [pitch, elbow, demo.closed_hand, show_roll])]
 
 
 def grasp_cycle(demo, arm, aim=None) -> list[list[float]]:
     """The grasp as normalised actions in ``arm.action_mode`` (``reach`` or ``delta``); ``arm`` is an
     ArmConfig, ``aim`` an optional ``DemonstrationAim`` (reach only). A target outside ``arm.ranges`` is an error."""
-    aimed = aim is not None and (aim.shoulder_roll is not None or aim.show_pose is not None)
+    aimed = aim is not None and (aim.shoulder_roll is not None or aim.show_pose is not None or bool(aim.retry_rolls))
     if arm.action_mode == "delta":
         if aimed:
             raise ValueError("policy.demonstrations.aim needs arm.action_mode reach (the delta grasp is fixed)")

@@ -67,6 +67,8 @@ class TrainSpec:
     #: ``policy.demonstrations`` as a dict (``{}`` or ``episodes: 0`` = off) and the grasp it plays.
     demonstrations: dict = field(default_factory=dict)
     demo_cycle: tuple[tuple[float, ...], ...] = ()
+    #: ``policy.selection`` as a dict (``{}`` = off: the cell keeps its last actor).
+    selection: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.uses_demonstrations and self.algorithm not in ("ddpg", "td3"):
@@ -74,6 +76,8 @@ class TrainSpec:
                              f"{self.algorithm!r}; set policy.demonstrations.episodes to 0 for it")
         if self.uses_demonstrations and not self.demo_cycle:
             raise ValueError("policy.demonstrations: no grasp commands to demonstrate (demo_cycle is empty)")
+        if self.selection and (self.selection.get("every", 0) < 1 or self.selection.get("episodes", 0) < 1):
+            raise ValueError(f"policy.selection: every and episodes must be >= 1 when on, got {self.selection}")
 
     @property
     def uses_demonstrations(self) -> bool:
@@ -95,8 +99,9 @@ class TrainSpec:
             spans = [f"{joint} [{params.arm.ranges[joint][0]:g}, {params.arm.ranges[joint][1]:g}] rad"
                      for joint in sorted(ranges)]
             notes.append(f"arm.ranges set by setting {cfg.setting} (commands -1..1 span them): " + ", ".join(spans))
+        selection = cfg.selection.model_dump() if cfg.selection.every > 0 else {}
         return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
-                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle)
+                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle, selection)
 
     @property
     def name(self) -> str:
@@ -119,6 +124,11 @@ class TrainSpec:
             if d.get("aim"):
                 notes.append("the demonstrated grasp re-aimed: " + ", ".join(
                     f"{k}={v}" for k, v in sorted(d["aim"].items())))
+        if self.selection:
+            s = self.selection
+            notes.append(f"the actor kept is the checkpoint (every {s['every']} steps, and the last) whose "
+                         f"{s['episodes']} deterministic episodes (seeds {s['seed']} + k) the reward model ended "
+                         "most often (SB3 EvalCallback-style selection)")
         return notes
 
 
@@ -287,7 +297,15 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         if spec.timesteps - offset < 1:
             raise ValueError(f"{spec.name}: the demonstrations took {offset} of the {spec.timesteps} training "
                              "steps; lower policy.demonstrations.episodes or raise the budget")
-        model.learn(total_timesteps=spec.timesteps - offset, callback=_callback(log, live, progress, offset))
+        selection = (CheckpointSelection(model, lambda: build_env(settings, spec.representation, resource),
+                                         spec.selection, offset) if spec.selection else None)
+        try:
+            callbacks = [_callback(log, live, progress, offset)] + ([selection.callback()] if selection else [])
+            model.learn(total_timesteps=spec.timesteps - offset, callback=callbacks)
+            chosen = selection.finish() if selection else None
+        finally:
+            if selection is not None:
+                selection.close()
         seconds = time.perf_counter() - start
         if live is not None and not log.episodes:  # a budget too short to end an episode: still one point
             live.log_metric("timesteps", offset + int(model.num_timesteps))
@@ -311,8 +329,77 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "mean_episode_length": mean([e["length"] for e in episodes]),
         "first_gt_success_step": first_gt_success(episodes),
         "demonstrations": demonstrated,
+        "selection": chosen,
     }
     return model, log, summary
+
+
+class CheckpointSelection:
+    """Score the actor every ``selection['every']`` training steps (and at the end) on deterministic episodes in
+    an env of its own, and keep the best checkpoint: the highest rate of episodes the reward model ended, ties to
+    the later one. The simulator's ground truth of those episodes is recorded, never used to choose. The training
+    itself is untouched: predict is deterministic and the scoring env has its own seeds. The env is built by
+    ``make_env`` when the first checkpoint is scored (a budget that passes none builds nothing)."""
+
+    def __init__(self, model, make_env, selection: dict, offset: int = 0) -> None:
+        self.model, self.make_env, self.env, self.offset = model, make_env, None, offset
+        self.every, self.episodes, self.seed = selection["every"], selection["episodes"], selection["seed"]
+        self.next_step = self.every * (offset // self.every + 1)
+        self.checkpoints: list[dict] = []
+        self.best: tuple[float, dict] | None = None
+
+    def score(self, step: int) -> None:
+        """Play the scoring episodes with the current actor; keep its weights if it is the best so far."""
+        from pepperlift.evaluation import evaluate, summarize
+
+        if self.env is None:
+            self.env = self.make_env()
+        figures = summarize(evaluate(self.model, self.env, 1, self.seed, self.episodes))
+        rate = figures["predicted_success_rate"]
+        self.checkpoints.append({"step": step, "predicted_success_rate": rate, "avg_reward": figures["avg_reward"],
+                                 "gt_success_rate": figures["gt_success_rate"]})
+        if self.best is None or rate >= self.best[0]:
+            state = {k: v.detach().clone() for k, v in self.model.policy.state_dict().items()}
+            self.best = (rate, {"step": step, "state": state})
+
+    def callback(self):
+        """The SB3 callback that scores each checkpoint as training passes it (at the start of a rollout, when the
+        actor has been updated on every transition collected so far)."""
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        selection = self
+
+        class _Select(BaseCallback):
+            def _on_rollout_start(self) -> None:  # after SB3's updates on every step so far
+                step = selection.offset + self.num_timesteps
+                if step >= selection.next_step:
+                    selection.score(step)
+                    selection.next_step += selection.every * ((step - selection.next_step) // selection.every + 1)
+
+            def _on_step(self) -> bool:
+                return True
+
+        return _Select()
+
+    def finish(self) -> dict:
+        """Score the last actor (unless just scored), load the best checkpoint into the model; return the record.
+        A budget that passed no checkpoint has one candidate, the last actor: it is kept unscored."""
+        last = self.offset + int(self.model.num_timesteps)
+        if not self.checkpoints:
+            return {"every": self.every, "episodes": self.episodes, "seed": self.seed, "chosen_step": last,
+                    "chosen_predicted_success_rate": None, "checkpoints": []}
+        if self.checkpoints[-1]["step"] != last:
+            self.score(last)
+        rate, best = self.best
+        self.model.policy.load_state_dict(best["state"])
+        return {"every": self.every, "episodes": self.episodes, "seed": self.seed, "chosen_step": best["step"],
+                "chosen_predicted_success_rate": rate, "checkpoints": self.checkpoints}
+
+    def close(self) -> None:
+        """Close the scoring env if one was built."""
+        if self.env is not None:
+            self.env.close()
+            self.env = None
 
 
 def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
@@ -376,3 +463,17 @@ def load_policy(folder: Path, env=None):
         return algorithm_class(algorithm).load(path, env=env, device="cpu"), manifest
     except Exception as error:  # SB3/zipfile/torch raise many kinds
         raise PolicyError(f"{path}: cannot be loaded as an SB3 {ALGORITHMS[algorithm]} policy ({error})") from None
+
+
+def load_trained_cell(spec: TrainSpec, settings, policies: Path, representations: Path):
+    """The trained policy of grid cell ``spec`` from ``policies/<cell>`` (manifest checked against the cell), its
+    manifest, and a fresh env of its representation (from ``representations/<name>``), with torch limited to the
+    cell's threads. PolicyError if the policy is missing, tampered with or another cell's."""
+    import torch
+
+    torch.set_num_threads(spec.torch_threads)
+    model, manifest = load_policy(Path(policies) / spec.name)
+    if (manifest["representation"], manifest["seed"]) != (spec.representation, spec.seed):
+        raise PolicyError(f"{Path(policies) / spec.name}: manifest says {manifest['representation']} seed "
+                          f"{manifest['seed']}, not the cell's {spec.representation} seed {spec.seed}")
+    return model, manifest, build_env(settings, spec.representation, Path(representations) / spec.representation)

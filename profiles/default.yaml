@@ -132,7 +132,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   extra_seeds:             # the reward state, the paper's idea, gets three seeds (mean and spread, not one run)
     representations: [rewards15]
     seeds: [1, 2]
-  setting: reach_pad_demos_aimed_pitch_s03 # the lever setting (ablation.settings) every cell trains with: the one that lifts,
+  setting: reach_pad_demos_aimed_pitch_s03_retry_select # the lever setting (ablation.settings) every cell trains with: the one that lifts,
                            # chosen on validation (reports/ablation.md); sb3_defaults = the paper protocol
   timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
     pixels_320x240: 120    # pixel learners: ~10 s (320x240), 1.7 s, 0.25 s per update on 2 cores
@@ -152,6 +152,10 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
     critic_steps: 2000     # critic fitted to the buffer with the actor frozen, before training
     bc_weight: 1.0         # cloning loss added after every actor update during training
     per_representation: {} # smaller episodes / bc_steps / critic_steps for some representations
+  selection:               # keep the checkpoint the reward model ended most test-like episodes of (SB3 EvalCallback-style)
+    every: 0               # training steps between scored checkpoints (and the last one); 0 = off (paper: last actor)
+    episodes: 20           # deterministic episodes per checkpoint
+    seed: 300000           # their resets: seed + k (neither the test nor the validation seeds)
 
 evaluation:                # deterministic actions in fresh episodes seeded evaluation.seed + k
   timesteps: 500           # the paper: 10000
@@ -242,9 +246,30 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, bc_weight: 30.0}
+    reach_pad_demos_aimed_pitch_s03_retry:  # s03 with retries aimed elsewhere: the scripted retry at -0.065, then -0.0087, lifts in 195 of 200 validation resets (benchmarks/grasp_aim_scan.py)
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: &retry_aim {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3], retry_rolls: [-0.065, -0.00872665]}}
+    reach_pad_demos_aimed_pitch_s03_select:  # s03 keeping the checkpoint with the most predicted successes (DDPG's show pose drifts late)
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03}
+        selection: {every: 2000}
+    reach_pad_demos_aimed_pitch_s03_retry_select:  # both levers
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
+        selection: {every: 2000}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40, bc_weight: 0.0}}
   run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
-        reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
+        reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select]  # the study `dvc repro ablation/dvc.yaml` runs

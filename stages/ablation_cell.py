@@ -57,7 +57,8 @@ def main() -> None:
         "train": {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
                                                 "mean_episode_reward", "mean_episode_length")},
         "first_gt_success_step": first_gt_success(log.episodes),
-        "demonstrations": summary["demonstrations"], "gradient_updates": summary["gradient_updates"],
+        "demonstrations": summary["demonstrations"], "selection": summary["selection"],
+        "gradient_updates": summary["gradient_updates"],
         "validation": {"seed": cfg.validation_seed, **validation}, "host": cpu(),
     })
     print(f"{cell}: validation GT success {validation['gt_success_rate']:.3f} "

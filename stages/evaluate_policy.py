@@ -11,22 +11,16 @@ from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import episodes_csv, evaluate, summarize
 from pepperlift.io import atomic_write_bytes, write_json
-from pepperlift.policy import build_env, grid_cell, grid_params, load_policy
+from pepperlift.policy import grid_cell, grid_params, load_trained_cell
 
 
 def main() -> None:
     params, spec = load_cell(__doc__, grid_params, grid_cell)
     exit_cleanly_on_sigterm()
-    import torch
-
-    torch.set_num_threads(params.policy.torch_threads)
     settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
     try:
-        model, manifest = load_policy(ROOT / "models" / "policies" / spec.name)
-        if (manifest["representation"], manifest["seed"]) != (spec.representation, spec.seed):
-            raise ArtifactError(f"models/policies/{spec.name}: manifest says {manifest['representation']} "
-                                f"seed {manifest['seed']}")
-        env = build_env(settings, spec.representation, ROOT / "models" / "representations" / spec.representation)
+        model, manifest, env = load_trained_cell(spec, settings, ROOT / "models" / "policies",
+                                                 ROOT / "models" / "representations")
     except ArtifactError as error:
         fail(error)
     try:

@@ -16,7 +16,7 @@ from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import run_episode
 from pepperlift.io import staged_folder, write_json, write_png
-from pepperlift.policy import build_env, grid_cell, grid_params, load_policy
+from pepperlift.policy import grid_cell, grid_params, load_trained_cell
 from pepperlift.report import film_seeds, filmstrip
 
 
@@ -29,16 +29,10 @@ def main() -> None:
             seeds = film_seeds(list(csv.DictReader(handle)))
     except (OSError, KeyError, ValueError) as error:
         fail(f"{evaluation.relative_to(ROOT)}: cannot read the test episodes ({error!r}); run evaluate_policy first")
-    import torch
-
-    torch.set_num_threads(params.policy.torch_threads)
     settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
     try:
-        model, manifest = load_policy(ROOT / "models" / "policies" / spec.name)
-        if (manifest["representation"], manifest["seed"]) != (spec.representation, spec.seed):
-            raise ArtifactError(f"models/policies/{spec.name}: manifest says {manifest['representation']} "
-                                f"seed {manifest['seed']}")
-        env = build_env(settings, spec.representation, ROOT / "models" / "representations" / spec.representation)
+        model, _, env = load_trained_cell(spec, settings, ROOT / "models" / "policies",
+                                          ROOT / "models" / "representations")
     except ArtifactError as error:
         fail(error)
     filmed: dict = {"cell": spec.name}

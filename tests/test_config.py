@@ -92,6 +92,9 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("ablation.run", ["sb3_defaults", "missing"], "ablation.run"),       # names no setting
     ("ablation.settings.noise", {"capture": {"sessions": 2}}, "ablation.settings"),  # not a lever section
     ("ablation.validation_seed", 100000, "ablation.validation_seed"),    # the test seeds
+    ("policy.selection.seed", 200000, "policy.selection.seed"),          # the validation seeds
+    ("policy.selection.every", -1, "policy.selection.every"),            # negative interval
+    ("policy.selection.episodes", 0, "policy.selection.episodes"),       # nothing scores a checkpoint
     ("mining.episodes", -1, "mining.episodes"),                          # negative count
     ("mining.min_probability", 1.0, "mining.min_probability"),           # keeps nothing
     ("mining", KeyError, "mining"),                                       # missing section

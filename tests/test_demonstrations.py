@@ -236,3 +236,35 @@ def test_an_aim_reaches_the_cell_and_its_deviations_and_is_bounded_by_the_schema
                                           r"outside arm\.ranges: shoulder_roll RShoulderRoll -0\.5 not in "
                                           r"\[-0\.35, -0\.00872665\]"):
         grid_params(parse_params(raw), "reach_pad_demos_aimed")
+
+
+def test_retry_rolls_add_one_attempt_each_closing_at_its_roll(smoke_params, default_raw):
+    import copy
+
+    from pepperlift.config import ConfigError, DemonstrationAim, parse_params
+    from pepperlift.policy import grid_params
+
+    demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach"})
+    aim = DemonstrationAim(shoulder_roll=-0.02, show_pose=(-0.1, 0.6, -0.3))
+    first = grasp_angles(demo, aim)
+    retried = grasp_angles(demo, aim.model_copy(update={"retry_rolls": (-0.065, -0.00872665)}))
+    assert len(retried) == 9 and retried[:3] == first
+    for attempt, roll in ((1, -0.065), (2, -0.00872665)):
+        targets = retried[3 * attempt:3 * attempt + 3]
+        assert [t[:3] for t in targets] == [t[:3] for t in first] and [t[3] for t in targets] == [roll, roll, -0.3]
+    with pytest.raises(ValueError, match="aim needs arm.action_mode reach"):
+        grasp_cycle(demo, arm.model_copy(update={"action_mode": "delta"}), DemonstrationAim(retry_rolls=(-0.05,)))
+    with pytest.raises(ValueError, match=r"RShoulderRoll -0.5 not in \[-0.35"):
+        grasp_cycle(demo, smoke_params.arm.model_copy(update={"action_mode": "reach", "ranges": {
+            **smoke_params.arm.ranges, "RShoulderRoll": (-0.35, -0.00872665)}}), DemonstrationAim(retry_rolls=(-0.5,)))
+    params = parse_params(default_raw)
+    spec = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed_pitch_s03_retry"), "td3", "rewards15", 0)
+    plain = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed_pitch_s03"), "td3", "rewards15", 0)
+    assert len(spec.demo_cycle) == 9 and spec.demo_cycle[:3] == plain.demo_cycle
+    assert spec.demonstrations["aim"]["retry_rolls"] == [-0.065, -0.00872665]
+    assert "retry_rolls" not in plain.demonstrations["aim"]  # unset stays out of the cell (its deviations unchanged)
+    assert any("retry_rolls=[-0.065, -0.00872665]" in note for note in spec.deviations())
+    raw = copy.deepcopy(default_raw)
+    raw["policy"]["demonstrations"]["aim"] = {"retry_rolls": [0.2]}
+    with pytest.raises(ConfigError, match=r"policy\.demonstrations\.aim\.retry_rolls: \[0\.2\] outside RShoulderRoll.s limits"):
+        parse_params(raw)

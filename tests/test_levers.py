@@ -167,6 +167,10 @@ def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
     rows = aggregate(cells, ["a", "b"], ["ddpg"])
     assert rows["a-ddpg"]["gt_success_rate"] == {"mean": 0.3, "std": 0.1, "best": 0.4}
     assert rows["a-ddpg"]["first_gt_success_step"] == [500, None]
+    assert rows["a-ddpg"]["kept_step"] == [None, None]  # no checkpoint selection: each seed kept its last actor
+    selected = [{**cells[0], "selection": {"chosen_step": 6000}}, {**cells[1], "selection": None}]
+    assert aggregate(selected, ["a"], ["ddpg"])["a-ddpg"]["kept_step"] == [6000, None]
+    assert "| 500, – | 6000, last |" in markdown(aggregate(selected, ["a"], ["ddpg"]), "a", "rewards15", 10000, 200000)
     assert rows["b-ddpg"]["train_seconds"] == {"mean": 15.0, "std": 5.0, "best": 20.0}
     assert winner(rows, ["a", "b"]) == "b"  # same mean GT success, less disagreement
     # A setting that has not run yet has no row, cannot win, and is named by the report.

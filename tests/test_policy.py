@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from pepperlift.policy import (PAPER_TIMESTEPS, EpisodeLog, PolicyError, TrainSpec, build_env, buffer_size,
-                               load_policy, save_policy, train_policy)
+from pepperlift.policy import (PAPER_TIMESTEPS, CheckpointSelection, EpisodeLog, PolicyError, TrainSpec, build_env,
+                               buffer_size, load_policy, save_policy, train_policy)
 
 QUICK = {"learning_starts": 40, "batch_size": 16}
 
@@ -143,3 +143,47 @@ def test_noise_hyperparameters_become_sb3_action_noise():
     assert isinstance(ou["action_noise"], OrnsteinUhlenbeckActionNoise) and "ou_noise_sigma" not in ou
     np.testing.assert_array_equal(ou["action_noise"]._sigma, np.full(4, 0.5))
     assert "action_noise" not in _sb3_arguments({}, space)
+
+
+def test_checkpoint_selection_keeps_the_best_scored_actor_and_leaves_training_alone(policy_run, env_settings,
+                                                                                    resources):
+    from pepperlift.evaluation import evaluate, summarize
+
+    plain_spec, plain_model, plain_log, plain_summary, _ = policy_run
+    selection = {"every": 40, "episodes": 2, "seed": 300_000}
+    spec = TrainSpec("td3", "rewards15", 3, 120, QUICK, n_envs=1, selection=selection)
+    model, log, summary = train_policy(spec, env_settings, resources / "rewards15")
+    assert log.csv() == plain_log.csv() and plain_summary["selection"] is None  # the same training, episode for episode
+    record = summary["selection"]
+    assert [c["step"] for c in record["checkpoints"]] == [40, 80, 120]
+    rates = [c["predicted_success_rate"] for c in record["checkpoints"]]
+    chosen = max(i for i, rate in enumerate(rates) if rate == max(rates))  # ties: the later checkpoint
+    assert record["chosen_step"] == record["checkpoints"][chosen]["step"]
+    assert record["chosen_predicted_success_rate"] == max(rates)
+    # The model returned is the chosen checkpoint: its scoring episodes give that checkpoint's figures again.
+    env = build_env(env_settings, "rewards15", resources / "rewards15")
+    try:
+        again = summarize(evaluate(model, env, 1, selection["seed"], selection["episodes"]))
+    finally:
+        env.close()
+    assert (again["predicted_success_rate"], again["avg_reward"], again["gt_success_rate"]) == tuple(
+        record["checkpoints"][chosen][key] for key in ("predicted_success_rate", "avg_reward", "gt_success_rate"))
+    if record["chosen_step"] == 120:  # the last actor: the plain run's
+        observation = np.linspace(0.0, 0.5, 15, dtype=np.float32)
+        np.testing.assert_array_equal(model.predict(observation, deterministic=True)[0],
+                                      plain_model.predict(observation, deterministic=True)[0])
+    assert any("checkpoint (every 40 steps, and the last)" in note for note in summary["deviations"])
+    # A budget shorter than the interval passes no checkpoint: the last actor, unscored, is the only candidate.
+    short = TrainSpec("td3", "rewards15", 3, 120, QUICK, n_envs=1, selection={**selection, "every": 500})
+    model, log, summary = train_policy(short, env_settings, resources / "rewards15")
+    assert log.csv() == plain_log.csv() and summary["selection"]["checkpoints"] == []
+    assert summary["selection"]["chosen_step"] == 120
+    np.testing.assert_array_equal(model.predict(np.zeros(15, np.float32), deterministic=True)[0],
+                                  plain_model.predict(np.zeros(15, np.float32), deterministic=True)[0])
+    # Such a selection builds no scoring env at all (it is made on the first checkpoint only).
+    built = []
+    unscored = CheckpointSelection(plain_model, lambda: built.append(1), {**selection, "every": 500})
+    assert unscored.finish()["checkpoints"] == [] and built == []
+    unscored.close()
+    with pytest.raises(ValueError, match="policy.selection: every and episodes must be >= 1"):
+        TrainSpec("td3", "rewards15", 3, 120, selection={"every": 0, "episodes": 2, "seed": 1})
