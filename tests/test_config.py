@@ -176,8 +176,9 @@ def test_the_grid_lists_every_cell_once_with_its_extra_seeds(default_raw):
 
 def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
     default = grid_params(parse_params(yaml.safe_load(render_profile("default", ROOT / "profiles"))))
-    aim = {"aim": {"shoulder_roll": -0.02, "show_pose": [-0.1, 0.6, -0.3]}}
-    assert default.policy.setting == "reach_pad_demos_aimed_pitch_s03"
+    aim = {"aim": {"shoulder_roll": -0.02, "show_pose": [-0.1, 0.6, -0.3], "retry_rolls": [-0.065, -0.00872665]}}
+    assert default.policy.setting == "reach_pad_demos_aimed_pitch_s03_retry_select"
+    assert (default.policy.selection.every, default.policy.selection.episodes) == (2000, 20)
     assert (default.arm.action_mode, default.env.reward_history_pad) == ("reach", 0.5)
     assert default.arm.ranges["RShoulderRoll"] == (-0.35, -0.00872665)
     assert default.arm.ranges["RShoulderPitch"] == (-0.1, 1.2)  # the show pitch -0.1 is command -1
@@ -192,6 +193,7 @@ def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
     assert (paper.arm.action_mode, paper.env.reward_history_pad, dict(paper.policy.hyperparameters)) == (
         "incremental", 0.0, {})
     assert [paper.policy.demonstrations.for_representation(r) for r in paper.policy.representations] == [{}] * 6
+    assert paper.policy.selection.every == 0  # the paper keeps each cell's last actor
 
 
 def test_a_setting_that_breaks_params_is_named_when_the_grid_merges_it(default_raw):

@@ -172,7 +172,8 @@ def test_grid_cells_take_their_representations_demonstration_sizes_and_deviation
     rewards = TrainSpec.from_params(params, "td3", "rewards15", 1)
     assert (pixels.demonstrations["episodes"], pixels.demonstrations["critic_steps"]) == (2, 0)
     assert (rewards.demonstrations["episodes"], rewards.demonstrations["critic_steps"]) == (40, 2000)
-    assert pixels.demo_cycle == rewards.demo_cycle and len(pixels.demo_cycle) == 3
+    # The default setting's grasp and its two retries (aim.retry_rolls), three targets each, for every cell alike.
+    assert pixels.demo_cycle == rewards.demo_cycle and len(pixels.demo_cycle) == 9
     # The rewards15 history padding is a deviation of the rewards15 cells only.
     assert not any("history" in note for note in pixels.deviations())
     assert any("rewards15 history starts filled with 0.5" in note for note in rewards.deviations())
