@@ -25,10 +25,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "stages"))
 
-from common import load_params  # noqa: E402
-from pepperlift import demonstrations, policy  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv  # noqa: E402
 
+from common import load_params  # noqa: E402
+from pepperlift import demonstrations, policy  # noqa: E402
 from pepperlift.env import EnvSettings  # noqa: E402
 from pepperlift.host import cpu  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
@@ -92,9 +92,9 @@ def table(total: float) -> dict[str, float]:
         "learn_env_reset": SECONDS["reset@learn"],
         "learn_sb3_updates": SECONDS["sb3_updates@learn"],
         "learn_cloning_loss": updates_total - SECONDS["sb3_updates@learn"],
+        "demonstrations_rest": SECONDS["demonstrations"] - SECONDS["demonstrations_play"]
+                               - SECONDS["demonstrations_pretrain"],
     }
-    demonstrations_rest = SECONDS["demonstrations"] - parts["demonstrations_play"] - parts["demonstrations_pretrain"]
-    parts["demonstrations_rest"] = demonstrations_rest
     parts["learn_rest"] = total - sum(parts.values())
     return {key: round(value, 1) for key, value in parts.items()}
 
