@@ -90,7 +90,7 @@ policy:
   seeds: [0]
   extra_seeds:
     representations: [rewards15]
-    seeds: [1, 2]
+    seeds: [1, 2, 3, 4]
   setting: reach_pad_demos_aimed_pitch_s03_retry_select
   timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 2500,
     pca50: 2500, rewards15: 10000}

@@ -129,16 +129,16 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   algorithms: [ddpg, td3]
   representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50, rewards15]
   seeds: [0]
-  extra_seeds:             # the reward state, the paper's idea, gets three seeds (mean and spread, not one run)
-    representations: [rewards15]
-    seeds: [1, 2]
+  extra_seeds:             # the reward state, the paper's idea, gets the paper's five runs (its best policy is the
+    representations: [rewards15]  # best of five; we report the mean and spread beside it)
+    seeds: [1, 2, 3, 4]
   setting: reach_pad_demos_aimed_pitch_s03_retry_select # the lever setting (ablation.settings) every cell trains with: the one that lifts,
                            # chosen on validation (reports/ablation.md); sb3_defaults = the paper protocol
   timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
     pixels_320x240: 120    # pixel learners: ~10 s (320x240), 1.7 s, 0.25 s per update on 2 cores
     pixels_160x120: 200
     pixels_80x60: 600
-    embeddings: 2500       # cut so the profile keeps its 2 h target with rewards15 at 10000 x 3 seeds
+    embeddings: 2500       # cut so the profile keeps its 2 h target with rewards15 at 10000 x 5 seeds
     pca50: 2500
     rewards15: 10000       # the paper's budget
   hyperparameters: {}      # overrides of SB3's defaults; {} = SB3 defaults (the paper protocol)

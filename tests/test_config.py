@@ -168,10 +168,9 @@ def test_the_grid_lists_every_cell_once_with_its_extra_seeds(default_raw):
     raw = broken(default_raw, "policy.representations", ["pca50", "rewards15"])
     raw = broken(raw, "evaluation.filmstrip_representations", ["rewards15"])
     policy = parse_params(raw).policy
-    assert policy.extra_seeds.representations == ("rewards15",) and policy.extra_seeds.seeds == (1, 2)
-    assert policy.cells() == [("ddpg", "pca50", 0), ("ddpg", "rewards15", 0), ("ddpg", "rewards15", 1),
-                              ("ddpg", "rewards15", 2), ("td3", "pca50", 0), ("td3", "rewards15", 0),
-                              ("td3", "rewards15", 1), ("td3", "rewards15", 2)]
+    assert policy.extra_seeds.representations == ("rewards15",) and policy.extra_seeds.seeds == (1, 2, 3, 4)
+    assert policy.cells() == [("ddpg", "pca50", 0), *(("ddpg", "rewards15", s) for s in range(5)),
+                              ("td3", "pca50", 0), *(("td3", "rewards15", s) for s in range(5))]
 
 
 def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
