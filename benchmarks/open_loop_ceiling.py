@@ -5,7 +5,8 @@ can do without using the rewards is one fixed command sequence. This plays the d
 such a sequence (``OpenLoopPolicy``) on the test episodes (seeds ``evaluation.seed + k``) in the
 ``reach`` and ``delta`` action modes, and the reach grasp as a retry cycle (``reach_retry``: what the
 demonstrations of ``policy.demonstrations`` play, without their noise), and records the ground-truth
-success with its Wilson interval and the predicted success (the grasp ends by showing the held cube).
+success with its Wilson interval, the predicted success (the grasp ends by showing the held cube) and the
+seeds of the episodes that ground truth failed (``gt_failures``).
 
     python benchmarks/open_loop_ceiling.py [--episodes 100]   # writes metrics/open_loop_ceiling.json
     python benchmarks/open_loop_ceiling.py --setting reach_pad_demos_aimed [--validation]
@@ -74,10 +75,12 @@ def main() -> None:
         policy = RetryCycle(commands, pad) if name.endswith("_retry") else OpenLoopPolicy(commands, pad=pad)
         start = time.perf_counter()
         try:
-            summary = summarize(evaluate(policy, env, 1, seed, args.episodes))
+            episodes = evaluate(policy, env, 1, seed, args.episodes)
         finally:
             env.close()
-        results["modes"][name] = {**summary, "commands": commands, "seconds": round(time.perf_counter() - start, 1)}
+        summary = summarize(episodes)
+        results["modes"][name] = {**summary, "gt_failures": [e.seed for e in episodes if not e.gt_success],
+                                  "commands": commands, "seconds": round(time.perf_counter() - start, 1)}
         print(f"{name}: GT success {summary['gt_success_rate']:.3f} {summary['gt_success_ci95']}, predicted "
               f"{summary['predicted_success_rate']:.3f}, disagreement {summary['disagreement_rate']:.3f} "
               f"over {summary['episodes']} episodes", flush=True)
