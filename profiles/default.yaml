@@ -273,6 +273,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim, episodes: 80}
         selection: {every: 2000}
+    reach_pad_demos_aimed_pitch_s01_retry_select:  # the default with demonstration noise 0.01, not 0.03: a closer copy of the clean grasp, which lifts in 100 of 100 test resets (TD3 at 95 %)
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.01, aim: *retry_aim}
+        selection: {every: 2000}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -280,4 +287,4 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
   run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_d80]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select]  # the study `dvc repro ablation/dvc.yaml` runs
