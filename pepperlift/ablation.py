@@ -72,15 +72,20 @@ def _current(row: dict) -> bool:
     return row.get("current_reward_model", True)
 
 
-def winner(rows: dict, settings: list[str]) -> str:
+def winner(rows: dict, settings: list[str], cells: int | None = None) -> str:
     """The setting with the highest mean validation GT success over its algorithms
     (ties: lower mean disagreement, then the earlier setting in ``settings``); settings without rows are skipped,
-    and so are settings with a row trained on another reward model than today's, unless no setting has none."""
+    and so are settings with a row trained on another reward model than today's, unless no setting has none.
+    ``cells`` given (algorithms x seeds), a setting with fewer trained cells is skipped while one has them all:
+    a partly run setting cannot win on the algorithm or seeds it has."""
     settings = [s for s in settings if any(row["setting"] == s for row in rows.values())]
     if not settings:
         raise ValueError("no ablation row to choose from")
     eligible = [s for s in settings if all(_current(row) for row in rows.values() if row["setting"] == s)]
     settings = eligible or settings
+    if cells is not None:
+        complete = [s for s in settings if sum(len(r["seeds"]) for r in rows.values() if r["setting"] == s) >= cells]
+        settings = complete or settings
     def score(setting: str) -> tuple:
         mine = [row for row in rows.values() if row["setting"] == setting]
         return (float(np.mean([r["gt_success_rate"]["mean"] for r in mine])),

@@ -39,7 +39,7 @@ def main() -> None:
                      for s in cfg.run for a in cfg.algorithms for seed in cfg.seeds}
     current = out_hash(main_lock, "models/reward")
     rows = aggregate(cells, list(cfg.run), list(cfg.algorithms), reward_models, current)
-    chosen = winner(rows, list(cfg.run))
+    chosen = winner(rows, list(cfg.run), cells=len(cfg.algorithms) * len(cfg.seeds))
     reward_model = json.loads((ROOT / "models" / "reward" / "manifest.json").read_text())["chosen"]
     reward_model["md5"] = current
     write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,

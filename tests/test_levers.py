@@ -176,6 +176,10 @@ def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
     # A setting that has not run yet has no row, cannot win, and is named by the report.
     partial = aggregate(cells, ["a", "c"], ["ddpg", "td3"])
     assert list(partial) == ["a-ddpg"] and winner(partial, ["c", "a"]) == "a"
+    # A setting run for one seed only cannot beat one run for all (here: it would, on its one good seed).
+    lucky = aggregate(cells + [_cell("d", "ddpg", 0, 0.9, 0.0)], ["a", "b", "d"], ["ddpg"])
+    assert winner(lucky, ["a", "b", "d"]) == "d" and winner(lucky, ["a", "b", "d"], cells=2) == "b"
+    assert winner(aggregate([_cell("d", "ddpg", 0, 0.9, 0.0)], ["d"], ["ddpg"]), ["d"], cells=2) == "d"  # none complete
     with pytest.raises(ValueError, match="no ablation row to choose from"):
         winner({}, ["a"])
     text = markdown(partial, "a", "rewards15", 10000, 200000, missing=["c-ddpg-rewards15-s0"])
