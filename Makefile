@@ -31,10 +31,11 @@ repro: setup
 	PATH="$(abspath $(VENV))/bin:$$PATH" dvc repro
 
 # pytest exits 5 when it collects no test: treat that as a failure too. Two workers (pytest-xdist), one
-# file each at a time: the smoke pipeline checks (tests/test_pipeline.py, scheduled first) on one core,
-# the unit tests beside them on the other.
+# file each at a time, in the order tests/conftest.py sets (--no-loadscope-reorder): the smoke pipeline's
+# `dvc repro` and tests/test_pipeline.py first on one core, the unit tests beside them on the other, and
+# tests/test_pipeline_faults.py (on its own copy of that smoke run) last on whichever is free.
 test: setup
-	$(PY) -m pytest -n 2 --dist loadfile -m "not scaleout" $(PYTEST_ARGS); rc=$$?; \
+	$(PY) -m pytest -n 2 --dist loadfile --no-loadscope-reorder -m "not scaleout" $(PYTEST_ARGS); rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests" >&2; exit 1; fi; exit $$rc
 
 # The smoke pipeline through a local Ray cluster against a sequential `dvc repro` (two smoke pipelines).

@@ -25,9 +25,14 @@ from pepperlift.profiles import load_yaml, render_profile  # noqa: E402
 from pepperlift.config import parse_params  # noqa: E402
 
 
+FIRST, LAST = "tests/test_pipeline.py", "tests/test_pipeline_faults.py"
+
+
 def pytest_collection_modifyitems(session, config, items) -> None:
-    """The smoke pipeline checks first: with two workers (`make test`), the longest file starts at once."""
-    items.sort(key=lambda item: item.nodeid.split("::")[0] != "tests/test_pipeline.py")
+    """The smoke pipeline checks first, their second half last. With two workers (`make test`, which keeps
+    this order with ``--no-loadscope-reorder``), one starts the shared smoke `dvc repro` at once while the
+    other runs the unit tests, then takes the second half on a copy of that run."""
+    items.sort(key=lambda item: {FIRST: 0, LAST: 2}.get(item.nodeid.split("::")[0], 1))
 
 
 def default_signals() -> None:
@@ -41,19 +46,57 @@ def default_signals() -> None:
 
 def smoke_copy(root: Path) -> Path:
     """A fresh copy of the repository at ``root`` (its tracked and unignored files), switched to the smoke
-    profile and committed: what a user's clone would be, with no outputs yet."""
+    profile and committed: what a user's clone would be, with no outputs yet. The default profile's
+    ``dvc.lock`` is left out: none of its entries is a smoke stage's, and DVC parses and rewrites the whole
+    lock after every stage it runs (with the 416 kB default lock, 7 of a 9 s no-op stage)."""
     import shutil
     import subprocess
 
     from pepperlift.grid import worktree_files
 
     for name in worktree_files(ROOT):
+        if name == "dvc.lock":
+            continue
         (root / name).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / name, root / name)
     for command in (["git", "init", "-q"], [sys.executable, "stages/use_profile.py", "smoke"], ["git", "add", "-A"],
                     ["git", "-c", "user.name=ci", "-c", "user.email=ci@localhost", "commit", "-q", "-m", "smoke copy"]):
         subprocess.run(command, cwd=root, check=True, capture_output=True, stdin=subprocess.DEVNULL)
     return root
+
+
+def reproduced_smoke_copy(tmp_path_factory, root: Path) -> tuple[Path, str]:
+    """``smoke_copy`` at ``root`` with the smoke pipeline reproduced (its outputs, lock and DVC cache), and
+    the output of the `dvc repro` that built it. One `dvc repro` serves the whole test session: the first
+    module to ask runs it in a folder shared by all pytest-xdist workers, under a file lock; every module
+    (that one too) then works on its own copy, so no check sees another's edits."""
+    import json
+    import shutil
+    import subprocess
+
+    from filelock import FileLock
+
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # the workers' common folder
+    built, output = shared / "smoke-reproduced", shared / "smoke-reproduced.out"
+    with FileLock(str(shared / "smoke-reproduced.lock")):
+        if not output.exists():
+            shutil.rmtree(built, ignore_errors=True)  # a build interrupted in an earlier module
+            smoke_copy(built)
+            bin_dir = Path(sys.executable).parent
+            env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
+            result = subprocess.run([str(bin_dir / "dvc"), "repro"], cwd=built, env=env, stdin=subprocess.DEVNULL,
+                                    capture_output=True, text=True, timeout=3600)
+            output.write_text(json.dumps({"returncode": result.returncode, "stdout": result.stdout,
+                                          "stderr": result.stderr}))  # a failed build fails every module, once
+    record = json.loads(output.read_text())
+    if record["returncode"] != 0:
+        raise AssertionError(f"smoke `dvc repro` failed ({record['returncode']}):\n{record['stdout'][-3000:]}\n"
+                             f"{record['stderr'][-3000:]}")
+    # DVC's state database (.dvc/tmp) keys file hashes by inode: the copy starts without it.
+    shutil.copytree(built, root, symlinks=True,
+                    ignore=lambda folder, names: ["tmp"] if Path(folder) == built / ".dvc" else [])
+    return root, record["stdout"]
 
 
 def profile_params(name: str) -> Params:

@@ -3,7 +3,6 @@ two nodes, a killed worker retried, a failing stage stopping only its dependents
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil

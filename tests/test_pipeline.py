@@ -1,146 +1,36 @@
 """The CI reproducibility checks: the smoke pipeline through DVC in a temporary copy of the repository.
 
-One smoke `dvc repro` is shared by every check (the module's ``repo`` fixture). Each check starts from
-that reproduced state and puts it back when it is done (params restored, outputs checked out or
-restored from DVC's run cache, asserted up to date), so the checks can run in any order or alone:
-full repro, no-op repro, metrics, outputs, targeted re-runs after param changes, bad input, faults,
-and a rebuild from scratch (which works on its own copy). Each check's time is printed by pytest's
-``--durations`` (the README test command passes it).
+One smoke `dvc repro` is shared by every check, here and in tests/test_pipeline_faults.py (the ``repo``
+fixture: a copy of the session's one reproduced smoke pipeline, ``conftest.reproduced_smoke_copy``). Each
+check starts from that reproduced state and puts it back when it is done (params restored, outputs checked
+out or restored from DVC's run cache, asserted up to date), so the checks can run in any order or alone:
+full repro, no-op repro, metrics, outputs, targeted re-runs after param changes, bad input, and a rebuild
+from scratch (which works on its own copy). The faults (interrupts, partial writes, damaged files) are in
+tests/test_pipeline_faults.py, so that the two halves run on two pytest-xdist workers. Each check's time is
+printed by pytest's ``--durations`` (the README test command passes it).
 """
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import math
-import os
-import re
 import shutil
-import signal
-import subprocess
 import sys
-import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
 
-from conftest import ROOT, default_signals, smoke_copy
-
-BIN = Path(sys.executable).parent
-ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
-CELL = "ddpg-rewards15-s0"
-CELL_ARGS = ["--algo", "ddpg", "--representation", "rewards15", "--seed", "0"]
-
-
-def run(repo: Path, *args: str, timeout: int = 3600, check: bool = True) -> subprocess.CompletedProcess:
-    result = subprocess.run(list(args), cwd=repo, env=ENV, stdin=subprocess.DEVNULL, capture_output=True,
-                            text=True, timeout=timeout)
-    if check and result.returncode != 0:
-        raise AssertionError(f"{' '.join(args)} failed ({result.returncode}):\n{result.stdout[-3000:]}\n"
-                             f"{result.stderr[-3000:]}")
-    return result
-
-
-def dvc(repo: Path, *args: str, **kwargs) -> subprocess.CompletedProcess:
-    return run(repo, str(BIN / "dvc"), *args, **kwargs)
-
-
-def ran(result: subprocess.CompletedProcess) -> set[str]:
-    """Stages that `dvc repro` actually ran (not skipped, not restored from the run cache)."""
-    return set(re.findall(r"^Running stage '([^']+)'", result.stdout, re.MULTILINE))
-
-
-def ran_or_restored(result: subprocess.CompletedProcess) -> set[str]:
-    """Stages that ran, or whose locked outputs DVC checked out of its cache instead of running them."""
-    return ran(result) | set(re.findall(r"^Stage '([^']+)' is cached - skipping run", result.stdout, re.MULTILINE))
-
-
-def stage_names(repo: Path) -> set[str]:
-    return set(dvc(repo, "stage", "list", "--name-only").stdout.split())
-
-
-def tree_hashes(folder: Path) -> dict[str, str]:
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def files(root: Path) -> dict[str, str]:
-    """sha256 of every file the pipeline writes (data, models, metrics, reports)."""
-    return {f"{name}/{path}": digest for name in ("data", "models", "metrics", "reports")
-            for path, digest in tree_hashes(root / name).items()}
-
-
-def snapshot(repo: Path) -> dict[str, str]:
-    """``files`` and the lock: everything a failed stage must leave as it was."""
-    return files(repo) | {"dvc.lock": hashlib.sha256((repo / "dvc.lock").read_bytes()).hexdigest()}
-
-
-def run_cache_entries(repo: Path) -> int:
-    runs = repo / ".dvc" / "cache" / "runs"
-    return sum(1 for p in runs.rglob("*") if p.is_file()) if runs.exists() else 0
-
-
-def edit_params(repo: Path, path: str, value) -> None:
-    data = yaml.safe_load((repo / "params.yaml").read_text())
-    *parents, leaf = path.split(".")
-    node = data
-    for part in parents:
-        node = node[part]
-    if value is KeyError:
-        del node[leaf]
-    else:
-        node[leaf] = value
-    (repo / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
-
-
-def up_to_date(root: Path) -> bool:
-    return "up to date" in dvc(root, "status", "dvc.yaml").stdout
-
-
-KEPT = ("params.yaml", "dvc.lock", "metrics", "reports")  # what a check may change besides DVC's cached outputs
-
-
-@contextmanager
-def restored(root: Path):
-    """Whatever the block changes (params, the lock, outputs), the reproduced state is put back afterwards
-    without running anything: the files DVC does not cache are copied back, the cached ones checked out
-    of DVC's cache by the original lock; then the pipeline is asserted up to date."""
-    backup = root.parent / f"backup-{time.monotonic_ns()}"
-    backup.mkdir()
-    for name in KEPT:
-        (shutil.copytree if (root / name).is_dir() else shutil.copy2)(root / name, backup / name)
-    try:
-        yield
-    finally:
-        for name in KEPT:
-            if (root / name).is_dir():
-                shutil.rmtree(root / name)
-            (shutil.copytree if (backup / name).is_dir() else shutil.copy2)(backup / name, root / name)
-        shutil.rmtree(backup)
-        dvc(root, "checkout", "--force", "dvc.yaml")
-    assert up_to_date(root)
-
-
-@contextmanager
-def edited(root: Path, changes: dict):
-    """params.yaml with ``changes`` (dotted path -> value) inside the block; afterwards all is as before."""
-    with restored(root):
-        for path, value in changes.items():
-            edit_params(root, path, value)
-        yield
-
+from conftest import reproduced_smoke_copy
+from pipeline_helpers import (CELL_ARGS, dvc, edit_params, edited, files, ran, run, run_cache_entries, snapshot,
+                              stage_names, tree_hashes, up_to_date)
 
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
-    """A fresh copy of the repository (tracked and unignored files), on the smoke profile, reproduced."""
-    root = smoke_copy(tmp_path_factory.mktemp("pipeline") / "repo")
-    start = time.perf_counter()
-    first = dvc(root, "repro")
-    print(f"\nfull smoke `dvc repro`: {time.perf_counter() - start:.0f} s", file=sys.stderr)
+    """This module's copy of the session's reproduced smoke pipeline (``conftest.reproduced_smoke_copy``)."""
+    root, first = reproduced_smoke_copy(tmp_path_factory, tmp_path_factory.mktemp("pipeline") / "repo")
     return {"root": root, "first": first}
 
 
@@ -310,111 +200,6 @@ def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(repo):
         assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
         assert set(after) <= set(before) and all(before[name] == digest for name, digest in after.items())
     assert (root / "params.yaml").read_text() == original
-
-
-def _cell_outputs(root: Path) -> list[Path]:
-    return [root / "models" / "policies" / CELL, root / "reports" / "policies" / CELL,
-            root / "metrics" / "policies" / f"{CELL}.json"]
-
-
-def _env_workers(pid: int) -> list[str]:
-    """PIDs of the stage's spawned environment processes."""
-    result = subprocess.run(["pgrep", "-P", str(pid), "-f", "spawn_main"], capture_output=True, text=True)
-    return result.stdout.split()
-
-
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
-    root = repo["root"]
-    episodes = (root / "models" / "policies" / CELL / "episodes.csv").read_text()
-    process = subprocess.Popen([sys.executable, "stages/train_policy.py", *CELL_ARGS], cwd=root, env=ENV,
-                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               start_new_session=True, preexec_fn=default_signals)
-    deadline = time.time() + 180
-    while len(_env_workers(process.pid)) < 2 and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(2)  # the subprocess envs are up: training is under way
-    assert process.poll() is None, "training ended before it could be interrupted"
-    os.killpg(process.pid, signum) if signum == signal.SIGINT else os.kill(process.pid, signum)
-    output = process.communicate(timeout=120)[0].decode()
-    assert process.returncode != 0, output[-2000:]
-    assert not any(path.exists() for path in _cell_outputs(root)), output[-2000:]
-    assert not list((root / "reports" / "policies").glob(".*")) and not list((root / "models" / "policies").glob(".*"))
-    time.sleep(1)
-    assert _env_workers(process.pid) == []
-    # The locked outputs are still in DVC's cache, so `dvc repro` checks them out instead of retraining.
-    assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
-    assert all(path.exists() for path in _cell_outputs(root))
-    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
-    if signum == signal.SIGINT:  # really retrain once: same seed, same machine -> the same episodes (2 envs)
-        # (policy.zip's own zip timestamps differ, so the retrained state is put back, not re-evaluated)
-        with restored(root):
-            leftover = root / "reports" / "policies" / f".{CELL}.killed"  # what a SIGKILLed run leaves behind
-            leftover.mkdir()
-            (leftover / "metrics.json").write_text("{}")
-            assert ran(dvc(root, "repro", "--force", "--single-item", f"train_policy@{CELL[:-3]}-0"))
-            assert (root / "models" / "policies" / CELL / "episodes.csv").read_text() == episodes
-            assert not leftover.exists()
-
-
-def test_failure_after_partial_outputs_leaves_nothing(repo):
-    root = repo["root"]
-    metrics = root / "metrics" / "policies" / f"{CELL}.json"
-    metrics.unlink()
-    metrics.mkdir()  # the last write of the stage (its metrics) will fail
-    try:
-        result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=600)
-        assert result.returncode != 0
-        assert not (root / "models" / "policies" / CELL).exists() and not (root / "reports" / "policies" / CELL).exists()
-    finally:
-        metrics.rmdir()
-    assert f"train_policy@{CELL[:-3]}-0" in ran_or_restored(dvc(root, "repro"))
-    assert "up to date" in dvc(root, "status", "dvc.yaml").stdout
-
-
-def _damage(path: Path) -> None:
-    data = path.read_bytes()
-    path.write_bytes(data[: len(data) // 2])
-
-
-def test_truncated_policy_zip_is_a_clear_error_without_metrics(repo):
-    root = repo["root"]
-    _damage(root / "models" / "policies" / CELL / "policy.zip")
-    (root / "metrics" / "eval" / f"{CELL}.json").unlink()
-    result = run(root, sys.executable, "stages/evaluate_policy.py", *CELL_ARGS, check=False, timeout=300)
-    assert result.returncode == 2 and "policy.zip: sha256" in result.stderr and "does not match" in result.stderr
-    assert not (root / "metrics" / "eval" / f"{CELL}.json").exists()
-    dvc(root, "checkout", "--force", "dvc.yaml")
-    assert ran_or_restored(dvc(root, "repro")) == {f"evaluate_policy@{CELL[:-3]}-0"}
-    assert (root / "metrics" / "eval" / f"{CELL}.json").is_file() and up_to_date(root)
-
-
-@pytest.mark.parametrize("damage", ["truncate", "random"])
-def test_damaged_reward_model_is_a_clear_error_without_outputs(repo, damage):
-    root = repo["root"]
-    path = root / "models" / "reward" / "reward.onnx"
-    with restored(root):  # (that `dvc repro` then re-runs a cell with no outputs: the interrupt checks)
-        if damage == "truncate":
-            _damage(path)
-        else:
-            path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
-        result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
-        assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
-        assert not any(path.exists() for path in _cell_outputs(root))
-
-
-def test_truncated_image_is_a_clear_error_listing_the_file(repo):
-    root = repo["root"]
-    params = yaml.safe_load((root / "params.yaml").read_text())
-    image = sorted((root / "data" / "capture" / "session_00" / "success").glob("*.png"))[0]
-    with restored(root):
-        _damage(image)
-        before = files(root)
-        epochs, batch = params["classifier"]["epochs"][0], params["classifier"]["batch_sizes"][0]
-        result = run(root, sys.executable, "stages/train_classifier.py", "--epochs", str(epochs), "--batch-size",
-                     str(batch), check=False, timeout=300)
-        assert result.returncode == 2 and image.name in result.stderr and "Traceback" not in result.stderr
-        assert files(root) == before  # no model, curve, metrics or staging folder written, none removed
 
 
 def test_rebuild_from_scratch_restores_identical_images(repo, tmp_path):

@@ -1,0 +1,121 @@
+"""Helpers of the smoke pipeline checks (tests/test_pipeline.py, tests/test_pipeline_faults.py): DVC and
+stage commands in a reproduced copy, what they ran, and edits that are put back."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import yaml
+
+BIN = Path(sys.executable).parent
+ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
+CELL = "ddpg-rewards15-s0"
+CELL_ARGS = ["--algo", "ddpg", "--representation", "rewards15", "--seed", "0"]
+
+
+def run(repo: Path, *args: str, timeout: int = 3600, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run(list(args), cwd=repo, env=ENV, stdin=subprocess.DEVNULL, capture_output=True,
+                            text=True, timeout=timeout)
+    if check and result.returncode != 0:
+        raise AssertionError(f"{' '.join(args)} failed ({result.returncode}):\n{result.stdout[-3000:]}\n"
+                             f"{result.stderr[-3000:]}")
+    return result
+
+
+def dvc(repo: Path, *args: str, **kwargs) -> subprocess.CompletedProcess:
+    return run(repo, str(BIN / "dvc"), *args, **kwargs)
+
+
+def ran(result: subprocess.CompletedProcess | str) -> set[str]:
+    """Stages that `dvc repro` (its result, or its output) actually ran (not skipped, not restored from the
+    run cache)."""
+    output = result if isinstance(result, str) else result.stdout
+    return set(re.findall(r"^Running stage '([^']+)'", output, re.MULTILINE))
+
+
+def ran_or_restored(result: subprocess.CompletedProcess) -> set[str]:
+    """Stages that ran, or whose locked outputs DVC checked out of its cache instead of running them."""
+    return ran(result) | set(re.findall(r"^Stage '([^']+)' is cached - skipping run", result.stdout, re.MULTILINE))
+
+
+def stage_names(repo: Path) -> set[str]:
+    return set(dvc(repo, "stage", "list", "--name-only").stdout.split())
+
+
+def tree_hashes(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def files(root: Path) -> dict[str, str]:
+    """sha256 of every file the pipeline writes (data, models, metrics, reports)."""
+    return {f"{name}/{path}": digest for name in ("data", "models", "metrics", "reports")
+            for path, digest in tree_hashes(root / name).items()}
+
+
+def snapshot(repo: Path) -> dict[str, str]:
+    """``files`` and the lock: everything a failed stage must leave as it was."""
+    return files(repo) | {"dvc.lock": hashlib.sha256((repo / "dvc.lock").read_bytes()).hexdigest()}
+
+
+def run_cache_entries(repo: Path) -> int:
+    runs = repo / ".dvc" / "cache" / "runs"
+    return sum(1 for p in runs.rglob("*") if p.is_file()) if runs.exists() else 0
+
+
+def edit_params(repo: Path, path: str, value) -> None:
+    data = yaml.safe_load((repo / "params.yaml").read_text())
+    *parents, leaf = path.split(".")
+    node = data
+    for part in parents:
+        node = node[part]
+    if value is KeyError:
+        del node[leaf]
+    else:
+        node[leaf] = value
+    (repo / "params.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def up_to_date(root: Path) -> bool:
+    return "up to date" in dvc(root, "status", "dvc.yaml").stdout
+
+
+KEPT = ("params.yaml", "dvc.lock", "metrics", "reports")  # what a check may change besides DVC's cached outputs
+
+
+@contextmanager
+def restored(root: Path):
+    """Whatever the block changes (params, the lock, outputs), the reproduced state is put back afterwards
+    without running anything: the files DVC does not cache are copied back, the cached ones checked out
+    of DVC's cache by the original lock; then the pipeline is asserted up to date."""
+    backup = root.parent / f"backup-{time.monotonic_ns()}"
+    backup.mkdir()
+    for name in KEPT:
+        (shutil.copytree if (root / name).is_dir() else shutil.copy2)(root / name, backup / name)
+    try:
+        yield
+    finally:
+        for name in KEPT:
+            if (root / name).is_dir():
+                shutil.rmtree(root / name)
+            (shutil.copytree if (backup / name).is_dir() else shutil.copy2)(backup / name, root / name)
+        shutil.rmtree(backup)
+        dvc(root, "checkout", "--force", "dvc.yaml")
+    assert up_to_date(root)
+
+
+@contextmanager
+def edited(root: Path, changes: dict):
+    """params.yaml with ``changes`` (dotted path -> value) inside the block; afterwards all is as before."""
+    with restored(root):
+        for path, value in changes.items():
+            edit_params(root, path, value)
+        yield
