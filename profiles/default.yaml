@@ -280,6 +280,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.01, aim: *retry_aim}
         selection: {every: 2000}
+    reach_pad_demos_aimed_pitch_s03_retry_select_g2:  # the default with two gradient steps per env step: TD3 updates its actor every second update (policy_delay 2), so this gives its actor (and its cloning loss) as many updates as DDPG's at one
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1, gradient_steps: 2}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
+        selection: {every: 2000}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -287,4 +294,5 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
   run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
+        reach_pad_demos_aimed_pitch_s03_retry_select_g2]  # the study `dvc repro ablation/dvc.yaml` runs
