@@ -65,38 +65,13 @@ def smoke_copy(root: Path) -> Path:
     return root
 
 
-def reproduced_smoke_copy(tmp_path_factory, root: Path) -> tuple[Path, str]:
-    """``smoke_copy`` at ``root`` with the smoke pipeline reproduced (its outputs, lock and DVC cache), and
-    the output of the `dvc repro` that built it. One `dvc repro` serves the whole test session: the first
-    module to ask runs it in a folder shared by all pytest-xdist workers, under a file lock; every module
-    (that one too) then works on its own copy, so no check sees another's edits."""
-    import json
-    import shutil
-    import subprocess
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory):
+    """This module's own copy of the session's reproduced smoke pipeline (``pipeline_helpers.reproduced_smoke_copy``)."""
+    from pipeline_helpers import reproduced_smoke_copy
 
-    from filelock import FileLock
-
-    base = tmp_path_factory.getbasetemp()
-    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # the workers' common folder
-    built, output = shared / "smoke-reproduced", shared / "smoke-reproduced.out"
-    with FileLock(str(shared / "smoke-reproduced.lock")):
-        if not output.exists():
-            shutil.rmtree(built, ignore_errors=True)  # a build interrupted in an earlier module
-            smoke_copy(built)
-            bin_dir = Path(sys.executable).parent
-            env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
-            result = subprocess.run([str(bin_dir / "dvc"), "repro"], cwd=built, env=env, stdin=subprocess.DEVNULL,
-                                    capture_output=True, text=True, timeout=3600)
-            output.write_text(json.dumps({"returncode": result.returncode, "stdout": result.stdout,
-                                          "stderr": result.stderr}))  # a failed build fails every module, once
-    record = json.loads(output.read_text())
-    if record["returncode"] != 0:
-        raise AssertionError(f"smoke `dvc repro` failed ({record['returncode']}):\n{record['stdout'][-3000:]}\n"
-                             f"{record['stderr'][-3000:]}")
-    # DVC's state database (.dvc/tmp) keys file hashes by inode: the copy starts without it.
-    shutil.copytree(built, root, symlinks=True,
-                    ignore=lambda folder, names: ["tmp"] if Path(folder) == built / ".dvc" else [])
-    return root, record["stdout"]
+    root, first = reproduced_smoke_copy(tmp_path_factory, tmp_path_factory.mktemp("pipeline") / "repo")
+    return {"root": root, "first": first}
 
 
 def profile_params(name: str) -> Params:

@@ -4,6 +4,7 @@ stage commands in a reproduced copy, what they ran, and edits that are put back.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import re
 import shutil
@@ -14,6 +15,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
+
+from conftest import smoke_copy
 
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
@@ -119,3 +122,29 @@ def edited(root: Path, changes: dict):
         for path, value in changes.items():
             edit_params(root, path, value)
         yield
+
+
+def reproduced_smoke_copy(tmp_path_factory, root: Path) -> tuple[Path, str]:
+    """``smoke_copy`` at ``root`` with the smoke pipeline reproduced (its outputs, lock and DVC cache), and
+    the output of the `dvc repro` that built it. One `dvc repro` serves the whole test session: the first
+    module to ask runs it in a folder shared by all pytest-xdist workers, under a file lock; every module
+    (that one too) then works on its own copy, so no check sees another's edits."""
+    from filelock import FileLock
+
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # the workers' common folder
+    built, output = shared / "smoke-reproduced", shared / "smoke-reproduced.out"
+    with FileLock(str(shared / "smoke-reproduced.lock")):
+        if not output.exists():
+            shutil.rmtree(built, ignore_errors=True)  # a build interrupted in an earlier module
+            result = dvc(smoke_copy(built), "repro", check=False)
+            output.write_text(json.dumps({"returncode": result.returncode, "stdout": result.stdout,
+                                          "stderr": result.stderr}))  # a failed build fails every module, once
+    record = json.loads(output.read_text())
+    if record["returncode"] != 0:
+        raise AssertionError(f"smoke `dvc repro` failed ({record['returncode']}):\n{record['stdout'][-3000:]}\n"
+                             f"{record['stderr'][-3000:]}")
+    # DVC's state database (.dvc/tmp) keys file hashes by inode: the copy starts without it.
+    shutil.copytree(built, root, symlinks=True,
+                    ignore=lambda folder, names: ["tmp"] if Path(folder) == built / ".dvc" else [])
+    return root, record["stdout"]

@@ -1,7 +1,7 @@
 """The CI reproducibility checks: the smoke pipeline through DVC in a temporary copy of the repository.
 
 One smoke `dvc repro` is shared by every check, here and in tests/test_pipeline_faults.py (the ``repo``
-fixture: a copy of the session's one reproduced smoke pipeline, ``conftest.reproduced_smoke_copy``). Each
+fixture: a copy of the session's one reproduced smoke pipeline, ``pipeline_helpers.reproduced_smoke_copy``). Each
 check starts from that reproduced state and puts it back when it is done (params restored, outputs checked
 out or restored from DVC's run cache, asserted up to date), so the checks can run in any order or alone:
 full repro, no-op repro, metrics, outputs, targeted re-runs after param changes, bad input, and a rebuild
@@ -23,15 +23,8 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import reproduced_smoke_copy
 from pipeline_helpers import (CELL_ARGS, dvc, edit_params, edited, files, ran, run, run_cache_entries, snapshot,
                               stage_names, tree_hashes, up_to_date)
-
-@pytest.fixture(scope="module")
-def repo(tmp_path_factory):
-    """This module's copy of the session's reproduced smoke pipeline (``conftest.reproduced_smoke_copy``)."""
-    root, first = reproduced_smoke_copy(tmp_path_factory, tmp_path_factory.mktemp("pipeline") / "repo")
-    return {"root": root, "first": first}
 
 
 def test_repro_runs_every_stage_and_leaves_a_clean_status(repo):

@@ -17,15 +17,9 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import default_signals, reproduced_smoke_copy
+from conftest import default_signals
 from pipeline_helpers import (CELL, CELL_ARGS, ENV, dvc, files, ran, ran_or_restored, restored, run,
                               up_to_date)
-
-@pytest.fixture(scope="module")
-def repo(tmp_path_factory):
-    """This module's copy of the session's reproduced smoke pipeline (``conftest.reproduced_smoke_copy``)."""
-    root, first = reproduced_smoke_copy(tmp_path_factory, tmp_path_factory.mktemp("pipeline") / "repo")
-    return {"root": root, "first": first}
 
 
 def _cell_outputs(root: Path) -> list[Path]:
