@@ -299,16 +299,10 @@ class RepresentationsConfig(_Strict):
 #: SB3 hyperparameters a profile may override (an empty mapping = SB3's defaults, the paper protocol).
 #: ``action_noise_sigma`` adds Gaussian exploration noise N(0, sigma) to every action dimension,
 #: ``ou_noise_sigma`` Ornstein-Uhlenbeck noise (theta 0.15, dt 0.01, SB3's) of that sigma
-#: (SB3's DDPG/TD3 default to none); at most one of the two. The keys of :data:`TD3_HYPERPARAMETERS`
-#: are TD3's own (target policy smoothing, delayed actor updates); other algorithms' cells leave them
-#: out, and each cell's summary lists the hyperparameters it applied.
-TD3_HYPERPARAMETERS = ("target_policy_noise", "target_noise_clip", "policy_delay")
+#: (SB3's DDPG/TD3 default to none); at most one of the two.
 HYPERPARAMETERS = ("learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
-                   "train_freq", "gradient_steps", "action_noise_sigma", "ou_noise_sigma", *TD3_HYPERPARAMETERS)
-INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps",
-                           "policy_delay")
-#: Keys that may be 0 (the others must be > 0).
-ZERO_HYPERPARAMETERS = ("learning_starts", "target_policy_noise", "target_noise_clip")
+                   "train_freq", "gradient_steps", "action_noise_sigma", "ou_noise_sigma")
+INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps")
 
 
 class DemonstrationSizes(_Strict):
@@ -433,7 +427,7 @@ class PolicyConfig(_Strict):
                 raise ValueError(f"hyperparameters: unknown key {key!r}; allowed: {list(HYPERPARAMETERS)}")
             if key in INTEGER_HYPERPARAMETERS and not isinstance(value, int):
                 raise ValueError(f"hyperparameters: {key}: must be an integer, got {value!r}")
-            lowest = 0 if key in ZERO_HYPERPARAMETERS else 1e-12
+            lowest = 0 if key == "learning_starts" else 1e-12
             if value < lowest:
                 raise ValueError(f"hyperparameters: {key}: {value} must be {'>= 0' if lowest == 0 else '> 0'}")
         if {"action_noise_sigma", "ou_noise_sigma"} <= set(self.hyperparameters):

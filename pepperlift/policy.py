@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pepperlift.artifacts import ArtifactError, read_manifest, verified_file, write_manifest
-from pepperlift.config import TD3_HYPERPARAMETERS, ConfigError, Params, with_setting
+from pepperlift.config import ConfigError, Params, with_setting
 from pepperlift.io import csv_bytes, staged_folder
 from pepperlift.demonstrations import with_behaviour_cloning
 from pepperlift.evaluation import mean, success_rates
@@ -49,14 +49,6 @@ def algorithm_class(name: str):
     if name not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {name!r}; choose one of {sorted(ALGORITHMS)}")
     return getattr(stable_baselines3, ALGORITHMS[name])
-
-
-def applicable_hyperparameters(hyperparameters: dict, algorithm: str) -> dict:
-    """``policy.hyperparameters`` as ``algorithm`` takes them: TD3's own keys (target smoothing, policy
-    delay: :data:`pepperlift.config.TD3_HYPERPARAMETERS`) only for td3, so one setting serves the grid."""
-    if algorithm == "td3":
-        return dict(hyperparameters)
-    return {k: v for k, v in hyperparameters.items() if k not in TD3_HYPERPARAMETERS}
 
 
 @dataclass(frozen=True)
@@ -108,8 +100,7 @@ class TrainSpec:
                      for joint in sorted(ranges)]
             notes.append(f"arm.ranges set by setting {cfg.setting} (commands -1..1 span them): " + ", ".join(spans))
         selection = cfg.selection.model_dump() if cfg.selection.every > 0 else {}
-        return cls(algorithm, representation, seed, cfg.timesteps[representation],
-                   applicable_hyperparameters(cfg.hyperparameters, algorithm),
+        return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
                    cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle, selection)
 
     @property

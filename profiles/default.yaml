@@ -287,13 +287,6 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1, gradient_steps: 2}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_tpn0:  # the default without TD3's target policy smoothing (target_policy_noise 0; SB3's 0.2 averages the critic's target over nearby actions): TD3 is then DDPG with twin critics and a delayed actor; DDPG cells are the default's
-      arm: *pitch_arm
-      env: {reward_history_pad: 0.5}
-      policy:
-        hyperparameters: {action_noise_sigma: 0.1, target_policy_noise: 0.0}
-        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
-        selection: {every: 2000}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -302,4 +295,4 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_tpn0]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_g2]  # the study `dvc repro ablation/dvc.yaml` runs

@@ -85,9 +85,6 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("representations.pca.max_images", 10, "representations.pca.max_images"),
     ("policy", KeyError, "policy"),                                       # missing section
     ("policy.hyperparameters", {"action_noise_sigma": 0.3, "ou_noise_sigma": 0.3}, "policy.hyperparameters"),
-    ("policy.hyperparameters", {"target_policy_noise": -0.1}, "policy.hyperparameters"),  # negative smoothing
-    ("policy.hyperparameters", {"policy_delay": 0}, "policy.hyperparameters"),           # actor never updated
-    ("policy.hyperparameters", {"policy_delay": 1.5}, "policy.hyperparameters"),         # not an integer
     ("arm.action_mode", "teleport", "arm.action_mode"),                  # unknown action mode
     ("env.reward_temperature", 0.0, "env.reward_temperature"),          # zero temperature
     ("env.success_bootstrap", "yes", "env.success_bootstrap"),          # string for bool

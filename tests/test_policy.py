@@ -145,31 +145,6 @@ def test_noise_hyperparameters_become_sb3_action_noise():
     assert "action_noise" not in _sb3_arguments({}, space)
 
 
-def test_td3_hyperparameters_reach_td3_only(default_raw):
-    import stable_baselines3
-
-    from pepperlift.config import parse_params
-    from pepperlift.policy import _sb3_arguments, applicable_hyperparameters, grid_params
-
-    setting = "reach_pad_demos_aimed_pitch_s03_retry_select_tpn0"
-    params = grid_params(parse_params(default_raw), setting)
-    td3 = TrainSpec.from_params(params, "td3", "rewards15", 0)
-    ddpg = TrainSpec.from_params(params, "ddpg", "rewards15", 0)
-    assert td3.hyperparameters == {"action_noise_sigma": 0.1, "target_policy_noise": 0.0}
-    assert ddpg.hyperparameters == {"action_noise_sigma": 0.1}  # the same cell as the default setting's
-    assert any("target_policy_noise=0.0" in note for note in td3.deviations())
-    assert not any("target_policy_noise" in note for note in ddpg.deviations())
-    assert applicable_hyperparameters({"policy_delay": 1, "tau": 0.01}, "sac") == {"tau": 0.01}
-    # SB3's TD3 takes them as they are: no smoothing noise, an actor update after every critic update.
-    env = gym.make("Pendulum-v1")
-    model = stable_baselines3.TD3("MlpPolicy", env, seed=0, device="cpu", **_sb3_arguments(
-        {"target_policy_noise": 0.0, "target_noise_clip": 0.0, "policy_delay": 1, "learning_starts": 8,
-         "batch_size": 4}, env.action_space))
-    model.learn(16)
-    assert (model.target_policy_noise, model.target_noise_clip, model.policy_delay) == (0.0, 0.0, 1)
-    assert model._n_updates == 8
-
-
 def test_checkpoint_selection_keeps_the_best_scored_actor_and_leaves_training_alone(policy_run, env_settings,
                                                                                     resources):
     from pepperlift.evaluation import evaluate, summarize
