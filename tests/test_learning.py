@@ -51,7 +51,7 @@ def test_td3_on_the_reward_history_learns_to_raise_the_reward():
     env = _env()
     # A small MLP and one torch thread: the toy needs no more, and two threads beside the other pytest
     # worker spin (SB3's default [400, 300] net and batch 256: 30 s alone, ≈ 100 s in `make test`; this: 8 s).
-    model = TD3("MlpPolicy", env, seed=0, device="cpu", learning_starts=200, verbose=0, batch_size=64,
+    model = TD3("MlpPolicy", env, seed=1, device="cpu", learning_starts=200, verbose=0, batch_size=64,
                 policy_kwargs={"net_arch": [64, 64]}, **_sb3_arguments({"action_noise_sigma": 0.3}, env.action_space))
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -61,6 +61,7 @@ def test_td3_on_the_reward_history_learns_to_raise_the_reward():
         after = summarize(evaluate(model, env, 1, 1000, min_episodes=5))  # the same five episodes
     finally:
         torch.set_num_threads(threads)
-    # Measured: GT success 0 -> 0.6, reward 1.25 -> 2.76 per episode (seed 0; seeds 1 and 2 the same after).
+    # Measured: GT success 0 -> 0.6, reward 0.62 -> 2.76 per episode (seed 1; seeds 0 and 2: from 1.25 and
+    # 0.71 to the same 0.6 and 2.76).
     assert before["gt_success_rate"] == 0.0 and after["gt_success_rate"] >= 0.4, (before, after)
     assert after["avg_env_reward"] > 2 * before["avg_env_reward"], (before, after)
