@@ -125,10 +125,12 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "TF
 
 
 def _env(threads: dict[str, str | None] | None = None) -> dict[str, str]:
-    """The environment of every DVC call: this interpreter's bin first (stage commands call ``python``);
-    ``threads`` (name -> value, None = unset) as the driver had them."""
+    """The environment of every DVC call: this interpreter's bin first (stage commands call ``python``),
+    no analytics (DVC sends them from a detached process that opens the repository in its working folder,
+    so it could still be writing there while the workspace is deleted), ``threads`` (name -> value,
+    None = unset) as the driver had them."""
     bin_dir = str(Path(sys.executable).parent)
-    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}"}
+    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}", "DVC_NO_ANALYTICS": "1"}
     for name, value in (threads or {}).items():
         if value is None:
             env.pop(name, None)

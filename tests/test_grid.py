@@ -21,7 +21,9 @@ import yaml
 from pepperlift import grid
 
 BIN = Path(sys.executable).parent
-ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
+# The toy projects keep DVC's default (analytics on), as a user's `dvc init` does: the grid must cope with
+# it; the tests' own DVC calls turn it off.
+ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "DVC_NO_ANALYTICS": "1"}
 
 A = "import yaml; p = yaml.safe_load(open('params.yaml')); open('a.txt', 'w').write(str(p['n']))\n"
 B = """import os, sys, time, yaml
@@ -214,6 +216,17 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
     assert not psutil.pid_exists(first_pid) or psutil.Process(first_pid).status() == psutil.STATUS_ZOMBIE
     assert (root / "b1.txt").read_text() == "3" and up_to_date(root)
     assert list((workspaces / "pepperlift-grid").iterdir()) == []  # the killed attempt's workspace swept too
+
+
+def test_a_dvc_call_leaves_no_process_behind_in_its_folder(tmp_path):
+    # With analytics on (a fresh `dvc init`), DVC sends them from a detached process that opens the
+    # repository where it was called and writes `.dvc/tmp/btime` there: in a workspace that is being
+    # deleted, it left a folder behind.
+    import psutil
+
+    root = make_project(tmp_path / "toy")
+    assert grid.dvc(root, "status").returncode == 0
+    assert [p.pid for p in psutil.process_iter(["cwd"]) if p.info["cwd"] == str(root)] == []
 
 
 def test_sweep_deletes_only_the_workspaces_of_processes_that_are_gone(tmp_path):
