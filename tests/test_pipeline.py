@@ -131,15 +131,20 @@ def test_an_evaluation_param_reruns_only_those_evaluations_and_the_report(repo):
     assert reran == expected and len(expected) == 3
 
 
-def test_a_pca_param_reruns_only_the_pca_cells(repo):
+def test_a_pca_param_reruns_the_representations_and_leaves_only_the_pca_cells_stale(repo):
+    """Every representation stage reads ``representations``; only pca50's folder comes out different, so DVC
+    then holds exactly the pca50 cells stale, on that folder alone. (Their re-run, what `dvc repro` does with
+    a stale cell, is the evaluation-param check's; training them here would add a minute, not a check.)"""
     root = repo["root"]
-    with edited(root, {"representations.pca.width": 80, "representations.pca.height": 60}):
-        reran = ran(dvc(root, "repro"))
     names = stage_names(root)
-    expected = ({s for s in names if s.startswith("prepare_representation@")}
-                | {s for s in names if s.startswith(("train_policy@", "evaluate_policy@")) and "-pca50-" in s}
-                | {"report"})
-    assert reran == expected  # the other representations' folders came out identical: no retraining
+    prepare = sorted(s for s in names if s.startswith("prepare_representation@"))
+    with edited(root, {"representations.pca.width": 80, "representations.pca.height": 60}):
+        assert ran(dvc(root, "repro", "--single-item", *prepare)) == set(prepare)
+        stale = json.loads(dvc(root, "status", "--json", "dvc.yaml").stdout)
+    cells = {s for s in names if s.startswith(("train_policy@", "evaluate_policy@")) and "-pca50-" in s}
+    assert set(stale) == cells and len(cells) == 4, stale
+    assert all(changes == [{"changed deps": {"models/representations/pca50": "modified"}}]
+               for changes in stale.values()), stale
 
 
 def test_a_reward_export_param_reruns_only_the_export(repo):
