@@ -10,7 +10,6 @@ stage). Writes metrics/benchmark_smoke_repro.json.
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import re
 import shutil
@@ -24,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from conftest import smoke_copy  # noqa: E402
-from pepperlift.grid import THREAD_VARS  # noqa: E402
+from pepperlift.grid import THREAD_VARS, _env  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
 
 LINE = re.compile(r"^(Running stage '([^']+)'|Updating lock file)")
@@ -32,11 +31,10 @@ LINE = re.compile(r"^(Running stage '([^']+)'|Updating lock file)")
 
 def timed_repro(root: Path) -> tuple[float, list[tuple[float, str, str | None]]]:
     """The wall seconds of `dvc repro` in ``root`` and its (seconds since start, kind, stage) lines."""
-    bin_dir = Path(sys.executable).parent
-    env = {**os.environ, **{name: "1" for name in THREAD_VARS}, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}"}
+    env = _env({name: "1" for name in THREAD_VARS})  # the grid's: this venv's bin first on PATH
     start = time.perf_counter()
     events = []
-    with subprocess.Popen([str(bin_dir / "dvc"), "repro"], cwd=root, env=env, stdin=subprocess.DEVNULL,
+    with subprocess.Popen([str(Path(sys.executable).parent / "dvc"), "repro"], cwd=root, env=env, stdin=subprocess.DEVNULL,
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as process:
         for line in process.stdout:
             match = LINE.match(line)
