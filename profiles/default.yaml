@@ -287,13 +287,6 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1, gradient_steps: 2}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_e100:  # the default scoring each checkpoint on 100 episodes, not 20: at 20 the five checkpoints' scores (0.85-1.0) are what a binomial at 0.94 gives, so the choice is mostly noise
-      arm: *pitch_arm
-      env: {reward_history_pad: 0.5}
-      policy:
-        hyperparameters: {action_noise_sigma: 0.1}
-        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
-        selection: {every: 2000, episodes: 100}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -302,4 +295,4 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_e100]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_g2]  # the study `dvc repro ablation/dvc.yaml` runs
