@@ -91,6 +91,12 @@ def test_too_few_episodes_is_a_clear_error(smoke_params, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def _tree(root) -> dict[str, str]:
+    """sha256 of every file under ``root`` but Python's byte-code caches."""
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*"))
+            if p.is_file() and "__pycache__" not in p.parts}
+
+
 def _stage_copy(tmp_path):
     for name in ("stages", "pepperlift", "profiles"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
@@ -101,7 +107,9 @@ def _stage_copy(tmp_path):
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_capture_stage_leaves_no_partial_output_and_reruns(tmp_path, signum):
+    """Either signal leaves the copy as it was (and an empty data/), so the re-run from there is checked once."""
     repo = _stage_copy(tmp_path)
+    before = _tree(repo)
     process = subprocess.Popen([sys.executable, "stages/capture.py"], cwd=repo, stdin=subprocess.DEVNULL,
                                preexec_fn=default_signals,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -115,6 +123,9 @@ def test_interrupted_capture_stage_leaves_no_partial_output_and_reruns(tmp_path,
     assert not (repo / "data" / "capture").exists()
     assert list((repo / "data").iterdir()) == []
     assert not (repo / "metrics").exists()
+    assert _tree(repo) == before
+    if signum != signal.SIGINT:
+        return
     rerun = subprocess.run([sys.executable, "stages/capture.py"], cwd=repo, stdin=subprocess.DEVNULL,
                            capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-2000:]

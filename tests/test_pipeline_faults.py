@@ -6,6 +6,7 @@ pipeline (see tests/test_pipeline.py), each check putting back what it changes.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -27,6 +28,31 @@ def _cell_outputs(root: Path) -> list[Path]:
             root / "metrics" / "policies" / f"{CELL}.json"]
 
 
+def _without_cell(hashes: dict[str, str]) -> dict[str, str]:
+    """``files`` less the trained cell's outputs: what a failed training must leave, byte for byte."""
+    mine = (f"models/policies/{CELL}/", f"reports/policies/{CELL}/", f"metrics/policies/{CELL}.json")
+    return {name: digest for name, digest in hashes.items() if not name.startswith(mine)}
+
+
+def _would_rerun_the_cell(root: Path) -> bool:
+    """`dvc status`: the cell's training is stale on its outputs alone (deleted), and every other stale stage
+    only on inputs that are those outputs or hold them (its evaluation, its film, the report)."""
+    output = dvc(root, "status", "--json", "dvc.yaml").stdout
+    stale = json.loads(output[output.find("{"):])
+    outs = [str(path.relative_to(root)) for path in _cell_outputs(root)]
+
+    def within(path: str, folders) -> bool:
+        return any(path == folder or path.startswith(folder + "/") for folder in folders)
+
+    own = stale.pop(STAGE, [{}])
+    if len(own) != 1 or set(own[0]) != {"changed outs"} or set(own[0]["changed outs"].values()) != {"deleted"}:
+        return False
+    return all(within(out, outs) for out in own[0]["changed outs"]) and all(
+        len(changes) == 1 and set(changes[0]) == {"changed deps"}
+        and all(any(within(out, [dep]) for out in outs) for dep in changes[0]["changed deps"])
+        for changes in stale.values())
+
+
 def _env_workers(pid: int) -> list[str]:
     """PIDs of the stage's spawned environment processes."""
     result = subprocess.run(["pgrep", "-P", str(pid), "-f", "spawn_main"], capture_output=True, text=True)
@@ -38,8 +64,11 @@ STAGE = f"train_policy@{CELL[:-3]}-0"
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
+    """Either signal leaves the same files (all but the cell's outputs, byte for byte), so the re-run from
+    there is checked once, after SIGINT; after SIGTERM DVC is asked that it would re-run the cell."""
     root = repo["root"]
     episodes = (root / "models" / "policies" / CELL / "episodes.csv").read_text()
+    before = files(root)
     with restored(root):  # the retrained policy.zip differs in its zip timestamps: the built state is put back
         process = subprocess.Popen([sys.executable, "stages/train_policy.py", *CELL_ARGS], cwd=root, env=ENV,
                                    stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -54,8 +83,12 @@ def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
         assert process.returncode != 0, output[-2000:]
         assert not any(path.exists() for path in _cell_outputs(root)), output[-2000:]
         assert not list((root / "reports" / "policies").glob(".*")) and not list((root / "models" / "policies").glob(".*"))
+        assert files(root) == _without_cell(before), output[-2000:]
         time.sleep(1)
         assert _env_workers(process.pid) == []
+        if signum != signal.SIGINT:
+            assert _would_rerun_the_cell(root)
+            return
         leftover = root / "reports" / "policies" / f".{CELL}.killed"  # what a SIGKILLed run leaves behind
         leftover.mkdir()
         (leftover / "metrics.json").write_text("{}")
@@ -68,8 +101,11 @@ def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
 
 
 def test_failure_after_partial_outputs_leaves_nothing(repo):
+    """The stage's last write fails: no output of the cell is left, nothing else changed, and DVC would re-run
+    it (a re-run from that state is the interrupt check's)."""
     root = repo["root"]
     metrics = root / "metrics" / "policies" / f"{CELL}.json"
+    before = files(root)
     with restored(root):
         metrics.unlink()
         metrics.mkdir()  # the last write of the stage (its metrics) will fail
@@ -80,8 +116,8 @@ def test_failure_after_partial_outputs_leaves_nothing(repo):
             assert not (root / "reports" / "policies" / CELL).exists()
         finally:
             metrics.rmdir()
-        assert ran(dvc(root, "repro", "--single-item", STAGE)) == {STAGE}
-        assert all(path.exists() for path in _cell_outputs(root))
+        assert files(root) == _without_cell(before)
+        assert _would_rerun_the_cell(root)
 
 
 def _damage(path: Path) -> None:
