@@ -92,9 +92,8 @@ def test_too_few_episodes_is_a_clear_error(smoke_params, tmp_path):
 
 
 def _tree(root) -> dict[str, str]:
-    """sha256 of every file under ``root`` but Python's byte-code caches."""
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*"))
-            if p.is_file() and "__pycache__" not in p.parts}
+    """``digests`` but Python's byte-code caches (a run without PYTHONDONTWRITEBYTECODE writes them)."""
+    return {name: digest for name, digest in digests(root).items() if "__pycache__" not in name.split("/")}
 
 
 def _stage_copy(tmp_path):

@@ -28,10 +28,14 @@ def _cell_outputs(root: Path) -> list[Path]:
             root / "metrics" / "policies" / f"{CELL}.json"]
 
 
-def _without_cell(hashes: dict[str, str]) -> dict[str, str]:
+def _within(path: str, folders) -> bool:
+    return any(path == folder or path.startswith(folder + "/") for folder in folders)
+
+
+def _without_cell(root: Path, hashes: dict[str, str]) -> dict[str, str]:
     """``files`` less the trained cell's outputs: what a failed training must leave, byte for byte."""
-    mine = (f"models/policies/{CELL}/", f"reports/policies/{CELL}/", f"metrics/policies/{CELL}.json")
-    return {name: digest for name, digest in hashes.items() if not name.startswith(mine)}
+    outs = [str(path.relative_to(root)) for path in _cell_outputs(root)]
+    return {name: digest for name, digest in hashes.items() if not _within(name, outs)}
 
 
 def _would_rerun_the_cell(root: Path) -> bool:
@@ -40,16 +44,12 @@ def _would_rerun_the_cell(root: Path) -> bool:
     output = dvc(root, "status", "--json", "dvc.yaml").stdout
     stale = json.loads(output[output.find("{"):])
     outs = [str(path.relative_to(root)) for path in _cell_outputs(root)]
-
-    def within(path: str, folders) -> bool:
-        return any(path == folder or path.startswith(folder + "/") for folder in folders)
-
     own = stale.pop(STAGE, [{}])
     if len(own) != 1 or set(own[0]) != {"changed outs"} or set(own[0]["changed outs"].values()) != {"deleted"}:
         return False
-    return all(within(out, outs) for out in own[0]["changed outs"]) and all(
+    return all(_within(out, outs) for out in own[0]["changed outs"]) and all(
         len(changes) == 1 and set(changes[0]) == {"changed deps"}
-        and all(any(within(out, [dep]) for out in outs) for dep in changes[0]["changed deps"])
+        and all(any(_within(out, [dep]) for out in outs) for dep in changes[0]["changed deps"])
         for changes in stale.values())
 
 
@@ -83,7 +83,7 @@ def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
         assert process.returncode != 0, output[-2000:]
         assert not any(path.exists() for path in _cell_outputs(root)), output[-2000:]
         assert not list((root / "reports" / "policies").glob(".*")) and not list((root / "models" / "policies").glob(".*"))
-        assert files(root) == _without_cell(before), output[-2000:]
+        assert files(root) == _without_cell(root, before), output[-2000:]
         time.sleep(1)
         assert _env_workers(process.pid) == []
         if signum != signal.SIGINT:
@@ -116,7 +116,7 @@ def test_failure_after_partial_outputs_leaves_nothing(repo):
             assert not (root / "reports" / "policies" / CELL).exists()
         finally:
             metrics.rmdir()
-        assert files(root) == _without_cell(before)
+        assert files(root) == _without_cell(root, before)
         assert _would_rerun_the_cell(root)
 
 
