@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from conftest import smoke_copy  # noqa: E402
-from pepperlift.grid import THREAD_VARS, _env  # noqa: E402
+from pepperlift.grid import THREAD_VARS, dvc_env  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
 
 LINE = re.compile(r"^(Running stage '([^']+)'|Updating lock file)")
@@ -31,7 +31,7 @@ LINE = re.compile(r"^(Running stage '([^']+)'|Updating lock file)")
 
 def timed_repro(root: Path) -> tuple[float, list[tuple[float, str, str | None]]]:
     """The wall seconds of `dvc repro` in ``root`` and its (seconds since start, kind, stage) lines."""
-    env = _env({name: "1" for name in THREAD_VARS})  # the grid's: this venv's bin first on PATH
+    env = dvc_env({name: "1" for name in THREAD_VARS})  # the grid's: this venv's bin first on PATH
     start = time.perf_counter()
     events = []
     with subprocess.Popen([str(Path(sys.executable).parent / "dvc"), "repro"], cwd=root, env=env, stdin=subprocess.DEVNULL,

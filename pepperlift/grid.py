@@ -124,7 +124,7 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "TF
                "TF_NUM_INTEROP_THREADS")
 
 
-def _env(threads: dict[str, str | None] | None = None) -> dict[str, str]:
+def dvc_env(threads: dict[str, str | None] | None = None) -> dict[str, str]:
     """The environment of every DVC call: this interpreter's bin first (stage commands call ``python``),
     no analytics (DVC sends them from a detached process that opens the repository in its working folder,
     so it could still be writing there while the workspace is deleted), ``threads`` (name -> value,
@@ -145,7 +145,7 @@ def _dvc_bin() -> str:
 
 def dvc(root: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
     """``dvc args`` in ``root``; GridError with DVC's output when it fails and ``check``."""
-    result = subprocess.run([_dvc_bin(), *args], cwd=root, env=_env(), stdin=subprocess.DEVNULL,
+    result = subprocess.run([_dvc_bin(), *args], cwd=root, env=dvc_env(), stdin=subprocess.DEVNULL,
                             capture_output=True, text=True)
     if check and result.returncode != 0:
         raise GridError(f"`dvc {' '.join(args)}` in {root} exited {result.returncode}:\n"
@@ -181,12 +181,18 @@ def pipeline(root: Path, dvcfile: str = "dvc.yaml") -> dict[str, Stage]:
                                   tuple(rel(o) for o in s.outs if not o.use_cache)) for s in order}
 
 
+def status(root: Path, *args: str) -> dict:
+    """``dvc status --json args``, parsed: each stale stage -> its changes ({} when nothing is stale; DVC
+    may print warnings before the JSON)."""
+    output = dvc(root, "status", "--json", *args).stdout
+    start = output.find("{")
+    return json.loads(output[start:]) if start >= 0 else {}
+
+
 def changed(root: Path, targets: list[str]) -> set[str]:
     """The stages among ``targets`` (stage names or dvc files) and upstream of them that ``dvc status``
     reports as changed."""
-    output = dvc(root, "status", "--with-deps", "--json", *targets).stdout
-    start = output.find("{")
-    return set(json.loads(output[start:])) if start >= 0 else set()
+    return set(status(root, "--with-deps", *targets))
 
 
 def resolve_remote(root: Path, name: str | None) -> Remote:
@@ -252,7 +258,7 @@ def _die_with_parent() -> None:
 
 def _guarded(command: list[str], cwd: Path, threads: dict | None = None) -> subprocess.CompletedProcess:
     """``command`` in its own process group, killed with it if this worker dies mid-run."""
-    return subprocess.run([sys.executable, "-c", _GUARD, *command], cwd=cwd, env=_env(threads),
+    return subprocess.run([sys.executable, "-c", _GUARD, *command], cwd=cwd, env=dvc_env(threads),
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, preexec_fn=_die_with_parent)
 
 

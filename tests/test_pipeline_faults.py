@@ -6,7 +6,6 @@ pipeline (see tests/test_pipeline.py), each check putting back what it changes.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -19,6 +18,7 @@ import pytest
 import yaml
 
 from conftest import default_signals
+from pepperlift.grid import status
 from pipeline_helpers import (CELL, CELL_ARGS, ENV, dvc, files, ran, ran_or_restored, restored, run,
                               up_to_date)
 
@@ -41,8 +41,7 @@ def _without_cell(root: Path, hashes: dict[str, str]) -> dict[str, str]:
 def _would_rerun_the_cell(root: Path) -> bool:
     """`dvc status`: the cell's training is stale on its outputs alone (deleted), and every other stale stage
     only on inputs that are those outputs or hold them (its evaluation, its film, the report)."""
-    output = dvc(root, "status", "--json", "dvc.yaml").stdout
-    stale = json.loads(output[output.find("{"):])
+    stale = status(root, "dvc.yaml")
     outs = [str(path.relative_to(root)) for path in _cell_outputs(root)]
     own = stale.pop(STAGE, [{}])
     if len(own) != 1 or set(own[0]) != {"changed outs"} or set(own[0]["changed outs"].values()) != {"deleted"}:
