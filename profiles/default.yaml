@@ -287,13 +287,6 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1, gradient_steps: 2}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_bc30:  # the default with a 3x cloning weight, for TD3 (its copy of the grasp is 95 %, DDPG's 98 %): with checkpoint selection a wandered last iterate (…_s03_bc30 on DDPG) is no longer what is kept
-      arm: *pitch_arm
-      env: {reward_history_pad: 0.5}
-      policy:
-        hyperparameters: {action_noise_sigma: 0.1}
-        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim, bc_weight: 30.0}
-        selection: {every: 2000}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -302,4 +295,4 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_bc30]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_g2]  # the study `dvc repro ablation/dvc.yaml` runs
