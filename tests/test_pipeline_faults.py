@@ -28,13 +28,17 @@ def _cell_outputs(root: Path) -> list[Path]:
             root / "metrics" / "policies" / f"{CELL}.json"]
 
 
+def _cell_output_names(root: Path) -> list[str]:
+    return [str(path.relative_to(root)) for path in _cell_outputs(root)]
+
+
 def _within(path: str, folders) -> bool:
     return any(path == folder or path.startswith(folder + "/") for folder in folders)
 
 
 def _without_cell(root: Path, hashes: dict[str, str]) -> dict[str, str]:
     """``files`` less the trained cell's outputs: what a failed training must leave, byte for byte."""
-    outs = [str(path.relative_to(root)) for path in _cell_outputs(root)]
+    outs = _cell_output_names(root)
     return {name: digest for name, digest in hashes.items() if not _within(name, outs)}
 
 
@@ -42,7 +46,7 @@ def _would_rerun_the_cell(root: Path) -> bool:
     """`dvc status`: the cell's training is stale on its outputs alone (deleted), and every other stale stage
     only on inputs that are those outputs or hold them (its evaluation, its film, the report)."""
     stale = status(root, "dvc.yaml")
-    outs = [str(path.relative_to(root)) for path in _cell_outputs(root)]
+    outs = _cell_output_names(root)
     own = stale.pop(STAGE, [{}])
     if len(own) != 1 or set(own[0]) != {"changed outs"} or set(own[0]["changed outs"].values()) != {"deleted"}:
         return False
