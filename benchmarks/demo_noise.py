@@ -4,6 +4,9 @@ validation resets (seeds ``ablation.validation_seed + k``). Counts predicted suc
 ended the episode: only those are cloned), GT successes, and how many attempts (cycles) each success took.
 
     python benchmarks/demo_noise.py --setting reach_pad_demos_aimed_pitch --sigmas 0.1 0.05 0.03 0 [--episodes 40]
+
+``--physics-hz`` / ``--solver-iterations`` replace ``scene.physics_hz`` / ``scene.solver_iterations`` in the
+policy env only (a probe of cheaper physics: the reward model stays the one trained on the params' scene).
 """
 
 from __future__ import annotations
@@ -15,11 +18,13 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "stages"))
 
 from common import load_params  # noqa: E402
+from pepperlift.config import SceneConfig  # noqa: E402
 from pepperlift.demonstrations import grasp_cycle, noisy_commands  # noqa: E402
 from pepperlift.env import EnvSettings, make  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
@@ -43,12 +48,21 @@ def main() -> None:
     parser.add_argument("--setting", required=True)
     parser.add_argument("--sigmas", type=float, nargs="+", required=True)
     parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--physics-hz", type=int, help="replaces scene.physics_hz in the env")
+    parser.add_argument("--solver-iterations", type=int, help="replaces scene.solver_iterations in the env")
     args = parser.parse_args()
     if args.episodes < 1:
         parser.error(f"--episodes must be at least 1, got {args.episodes}")
     if any(sigma < 0 for sigma in args.sigmas):
         parser.error(f"--sigmas must be >= 0, got {args.sigmas}")
     params = load_params(then=lambda base: grid_params(base, args.setting))
+    physics = {key: value for key, value in (("physics_hz", args.physics_hz),
+                                             ("solver_iterations", args.solver_iterations)) if value is not None}
+    try:
+        scene = SceneConfig.model_validate({**params.scene.model_dump(), **physics})
+    except ValidationError as error:
+        parser.error(f"--physics-hz / --solver-iterations: {error.errors()[0]['msg']} (got {physics})")
+    params = params.model_copy(update={"scene": scene})
     d = params.policy.demonstrations
     cycle = np.asarray(grasp_cycle(params.demo, params.arm, d.aim), dtype=np.float64)
     env = make(EnvSettings.from_params(params, ROOT / "models" / "reward"))
@@ -69,9 +83,10 @@ def main() -> None:
             print(row, flush=True)
     finally:
         env.close()
-    write_json(ROOT / "metrics" / "demo_noise" / f"{args.setting}.json",
+    suffix = "".join(f"-{key}{value}" for key, value in physics.items())
+    write_json(ROOT / "metrics" / "demo_noise" / f"{args.setting}{suffix}.json",
                {"setting": args.setting, "validation_seed": params.ablation.validation_seed, "cycle": cycle.tolist(),
-                "rows": rows})
+                "physics_hz": scene.physics_hz, "solver_iterations": scene.solver_iterations, "rows": rows})
 
 
 if __name__ == "__main__":
