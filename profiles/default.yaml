@@ -266,14 +266,6 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_b20k:  # probe: the default with twice the paper's budget (20 000 steps; ten scored checkpoints)
-      arm: *pitch_arm
-      env: {reward_history_pad: 0.5}
-      policy:
-        hyperparameters: {action_noise_sigma: 0.1}
-        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
-        selection: {every: 2000}
-        timesteps: {rewards15: 20000}
     reach_pad_demos_aimed_pitch_s03_retry_select_d80:  # both levers with 80 demonstrations, not 40: twice the retries and near misses to clone (TD3's best seed at 96 %)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
@@ -303,4 +295,4 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_b20k]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_g2]  # the study `dvc repro ablation/dvc.yaml` runs
