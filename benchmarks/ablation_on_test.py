@@ -20,12 +20,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "stages"))
 
-from cells import ROOT, add_cell_arguments, cell_folder, first_seed, output_name, parse_cell_arguments  # noqa: E402
+from cells import (ROOT, add_cell_arguments, cell_folder, first_seed, output_name, parse_cell_arguments,  # noqa: E402
+                   play_cell, probe_record)
 from common import load_params  # noqa: E402
-from pepperlift.env import EnvSettings  # noqa: E402
-from pepperlift.evaluation import evaluate, summarize  # noqa: E402
 from pepperlift.io import write_json  # noqa: E402
-from pepperlift.policy import build_env, grid_params, load_policy  # noqa: E402
+from pepperlift.policy import grid_params, load_policy  # noqa: E402
 
 
 def main() -> None:
@@ -35,15 +34,8 @@ def main() -> None:
     params = load_params(then=lambda base: grid_params(base, args.setting))
     seed = first_seed(params, args.split)
     model, _ = load_policy(cell_folder(args))
-    env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), params.ablation.representation,
-                    ROOT / "models" / "representations" / params.ablation.representation)
-    try:
-        summary = summarize(evaluate(model, env, 1, seed, args.episodes))
-    finally:
-        env.close()
-    write_json(ROOT / "metrics" / "ablation_probes" / f"{output_name(args)}.json",
-               {"cell": args.cell, "setting": args.setting, "models": f"models/{args.models}",
-                f"{args.split}_seed": seed, **summary})
+    summary = play_cell(params, model, args.episodes, seed)
+    write_json(ROOT / "metrics" / "ablation_probes" / f"{output_name(args)}.json", {**probe_record(args, seed), **summary})
     print(f"{args.cell} on {args.split}: GT success {summary['gt_success_rate']:.3f} {summary['gt_success_ci95']}, "
           f"predicted {summary['predicted_success_rate']:.3f}, disagreement {summary['disagreement_rate']:.3f} "
           f"over {summary['episodes']} episodes")

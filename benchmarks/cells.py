@@ -45,3 +45,24 @@ def first_seed(params, split: str) -> int:
 def output_name(args: argparse.Namespace) -> str:
     """[policies-]<cell>-<split>: the file stem a benchmark writes for this cell."""
     return f"{'policies-' if args.models == 'policies' else ''}{args.cell}-{args.split}"
+
+
+def play_cell(params, policy, episodes: int, seed: int) -> dict:
+    """``summarize`` of ``policy``'s deterministic episodes (seeds ``seed + k``, at least ``episodes``) in the
+    env of the study's representation (``ablation.representation``)."""
+    from pepperlift.env import EnvSettings
+    from pepperlift.evaluation import evaluate, summarize
+    from pepperlift.policy import build_env
+
+    representation = params.ablation.representation
+    env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), representation,
+                    ROOT / "models" / "representations" / representation)
+    try:
+        return summarize(evaluate(policy, env, 1, seed, episodes))
+    finally:
+        env.close()
+
+
+def probe_record(args: argparse.Namespace, seed: int) -> dict:
+    """The fields every probe record of a cell starts with: cell, setting, models folder and first seed."""
+    return {"cell": args.cell, "setting": args.setting, "models": f"models/{args.models}", f"{args.split}_seed": seed}
