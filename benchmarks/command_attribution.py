@@ -7,7 +7,8 @@ resets: the demonstrated cycle; the actor's mean commands; the actor's with the 
 action bounds (+-1) set to them; and the cycle with the actor's commands for one joint at a time (its offset
 from the cycle on that joint alone). Writes
 metrics/command_attribution/<poses file's name>.json with each row's GT and predicted success (``--only``
-adds its rows to that file when it holds the same probe: setting, poses, seed and episodes).
+adds its rows to that file when it holds the same probe: setting, poses, seed and episodes; when it holds
+another, it refuses before playing anything).
 
     python benchmarks/command_attribution.py --setting reach_pad_demos_aimed_pitch_s03_retry_select \
         --poses metrics/policy_poses/reach_pad_demos_aimed_pitch_s03_retry_select-td3-rewards15-s1-test.json \
@@ -24,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "stages"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "stages"))
 
+from cells import ROOT, first_seed  # noqa: E402
 from common import load_params  # noqa: E402
 from pepperlift.demonstrations import grasp_cycle  # noqa: E402
 from pepperlift.env import EnvSettings, make  # noqa: E402
@@ -78,13 +79,21 @@ def main() -> None:
         actor = actor_commands(json.loads(args.poses.read_text()), attempt)
     except (ValueError, KeyError, json.JSONDecodeError) as error:
         parser.error(f"--poses {args.poses}: {error}")
-    seed = params.ablation.validation_seed if args.validation else params.evaluation.seed
-    settings = EnvSettings.from_params(params, ROOT / "models" / "reward")
-    env = wrap(make(settings), "rewards15", ROOT / "models" / "representations" / "rewards15")
     played = variants(cycle[:attempt], actor)
     unknown = sorted(set(args.only or ()) - set(played))
     if unknown:
         parser.error(f"--only: no rows {unknown}; the rows are {list(played)}")
+    seed = first_seed(params, "validation" if args.validation else "test")
+    out = ROOT / "metrics" / "command_attribution" / args.poses.name
+    record = {"setting": args.setting, "poses": str(args.poses), "joints": list(ARM_JOINTS),
+              ("validation_seed" if args.validation else "test_seed"): seed, "episodes": args.episodes}
+    previous = json.loads(out.read_text()) if args.only and out.is_file() else {"rows": {}, **record}
+    earlier = previous["rows"]
+    if {key: previous.get(key) for key in record} != record:
+        parser.error(f"--only: {out} holds another probe (setting, poses, seed or episodes differ); its rows would "
+                     "be lost: run without --only, or with the same arguments")
+    settings = EnvSettings.from_params(params, ROOT / "models" / "reward")
+    env = wrap(make(settings), "rewards15", ROOT / "models" / "representations" / "rewards15")
     rows = {}
     try:
         for name, commands in played.items():
@@ -102,14 +111,7 @@ def main() -> None:
                   f"{summary['predicted_success_rate']:.3f} over {summary['episodes']} episodes", flush=True)
     finally:
         env.close()
-    out = ROOT / "metrics" / "command_attribution" / args.poses.name
-    record = {"setting": args.setting, "poses": str(args.poses), "joints": list(ARM_JOINTS),
-              ("validation_seed" if args.validation else "test_seed"): seed, "episodes": args.episodes}
-    if args.only and out.is_file():  # keep the rows an earlier run of the same probe played
-        earlier = json.loads(out.read_text())
-        if {key: earlier.get(key) for key in record} == record:
-            rows = {**earlier["rows"], **rows}
-    write_json(out, {**record, "rows": rows})
+    write_json(out, {**record, "rows": {**earlier, **rows}})  # with --only, the earlier run's other rows stay
 
 
 if __name__ == "__main__":
