@@ -80,6 +80,7 @@ env:
   reward_temperature: 1.0
   success_bootstrap: false
   reward_history_pad: 0.0
+  action_margin: 0.0
 representations:
   pca: {width: 160, height: 120, max_images: 6000}
   embedding: {backbone: efficientnet_lite0, resnet50_weights: null, width: 160, height: 120}

@@ -73,7 +73,8 @@ def main() -> None:
     if not args.poses.is_file():
         parser.error(f"--poses: no such file {args.poses}")
     params = load_params(then=lambda base: grid_params(base, args.setting))
-    cycle = np.asarray(grasp_cycle(params.demo, params.arm, params.policy.demonstrations.aim), dtype=np.float64)
+    cycle = np.asarray(grasp_cycle(params.demo, params.arm, params.policy.demonstrations.aim,
+                                   params.env.action_margin), dtype=np.float64)
     attempt = 3  # descend open, close, lift and show: the first attempt of grasp_angles
     try:
         actor = actor_commands(json.loads(args.poses.read_text()), attempt)

@@ -64,7 +64,7 @@ def main() -> None:
         parser.error(f"--physics-hz / --solver-iterations: {error.errors()[0]['msg']} (got {physics})")
     params = params.model_copy(update={"scene": scene})
     d = params.policy.demonstrations
-    cycle = np.asarray(grasp_cycle(params.demo, params.arm, d.aim), dtype=np.float64)
+    cycle = np.asarray(grasp_cycle(params.demo, params.arm, d.aim, params.env.action_margin), dtype=np.float64)
     env = make(EnvSettings.from_params(params, ROOT / "models" / "reward"))
     rows = []
     try:

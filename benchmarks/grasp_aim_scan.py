@@ -113,12 +113,14 @@ def main() -> None:
     try:
         for roll in args.rolls:
             for show in args.show:
-                cycles = [grasp_cycle(params.demo, arm, DemonstrationAim(shoulder_roll=roll, show_pose=show))]
+                cycles = [grasp_cycle(params.demo, arm, DemonstrationAim(shoulder_roll=roll, show_pose=show),
+                                      base.env.action_margin)]
                 for retry_roll, retry_pitch, retry_elbow in args.retry_aim:
                     demo = params.demo.model_copy(update={
                         "grasp_pitch": params.demo.grasp_pitch if retry_pitch is None else retry_pitch,
                         "elbow_roll": params.demo.elbow_roll if retry_elbow is None else retry_elbow})
-                    cycles.append(grasp_cycle(demo, arm, DemonstrationAim(shoulder_roll=retry_roll, show_pose=show)))
+                    cycles.append(grasp_cycle(demo, arm, DemonstrationAim(shoulder_roll=retry_roll, show_pose=show),
+                                              base.env.action_margin))
                 start = time.perf_counter()
                 gt = predicted = 0
                 failures = []

@@ -70,7 +70,8 @@ def main() -> None:
         settings = EnvSettings(base.scene, base.camera, arm, base.grasp, base.env, base.reward_model,
                                base.reward_runtime)
         env = wrap(make(settings), "rewards15", ROOT / "models" / "representations" / "rewards15")
-        commands = grasp_cycle(params.demo, arm, aim)  # the demo's grasp, lifted to a pose that shows the cube
+        # the demo's grasp, lifted to a pose that shows the cube
+        commands = grasp_cycle(params.demo, arm, aim, base.env.action_margin)
         pad = base.env.reward_history_pad
         policy = RetryCycle(commands, pad) if name.endswith("_retry") else OpenLoopPolicy(commands, pad=pad)
         start = time.perf_counter()

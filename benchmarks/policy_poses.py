@@ -51,7 +51,7 @@ def main() -> None:
     args = parse_cell_arguments(parser)
     params = load_params(then=lambda base: grid_params(base, args.setting))
     demonstrations = params.policy.demonstrations
-    cycle = grasp_cycle(params.demo, params.arm, demonstrations.aim)
+    cycle = grasp_cycle(params.demo, params.arm, demonstrations.aim, params.env.action_margin)
     seed = first_seed(params, args.split)
     recorder = Recorder(load_policy(cell_folder(args))[0])
     env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1), "rewards15",

@@ -257,6 +257,9 @@ class EnvConfig(_Strict):
         ge=0.0, le=1.0, description="rewards15: the value the history starts filled with (the paper does not say; "
                                     "0 = ours so far). 0.5 lets a policy count its first 14 steps at temperature 1, "
                                     "where the rewards before a lift are ~1e-5, as indistinguishable from 0")
+    action_margin: float = Field(
+        ge=0.0, le=1.0, description="an action a reaches the arm as clip((1 + m) a, -1, 1): the bounds of the ranges "
+                                    "are then hit from |a| >= 1 / (1 + m), inside tanh's reach (0 = the paper)")
 
     @model_validator(mode="after")
     def _camera(self) -> EnvConfig:

@@ -53,14 +53,15 @@ def grasp_angles(demo, aim=None) -> list[list[float]]:
         [pitch, elbow, demo.closed_hand, show_roll])]
 
 
-def grasp_cycle(demo, arm, aim=None) -> list[list[float]]:
+def grasp_cycle(demo, arm, aim=None, margin: float = 0.0) -> list[list[float]]:
     """The grasp as normalised actions in ``arm.action_mode`` (``reach`` or ``delta``); ``arm`` is an
-    ArmConfig, ``aim`` an optional ``DemonstrationAim`` (reach only). A target outside ``arm.ranges`` is an error."""
+    ArmConfig, ``aim`` an optional ``DemonstrationAim`` (reach only). A target outside ``arm.ranges`` is an error.
+    ``margin`` is ``env.action_margin``: the actions are the commands / (1 + margin), which the env widens back."""
     aimed = aim is not None and (aim.shoulder_roll is not None or aim.show_pose is not None or bool(aim.retry_rolls))
     if arm.action_mode == "delta":
         if aimed:
             raise ValueError("policy.demonstrations.aim needs arm.action_mode reach (the delta grasp is fixed)")
-        return [list(map(float, c)) for c in DELTA_GRASP]
+        return [[float(x) / (1.0 + margin) for x in c] for c in DELTA_GRASP]
     if arm.action_mode != "reach":
         raise ValueError(f"demonstrations need arm.action_mode reach or delta, got {arm.action_mode!r}")
     low, high = map(np.array, arm.bounds())
@@ -70,7 +71,8 @@ def grasp_cycle(demo, arm, aim=None) -> list[list[float]]:
                    for joint, angle, lo, hi in zip(ARM_JOINTS, angles, low, high) if not lo <= angle <= hi]
         if outside:
             raise ValueError("policy.demonstrations.aim / demo: grasp target outside arm.ranges: " + ", ".join(outside))
-        cycle.append([round(float(x), 6) for x in 2.0 * (np.asarray(angles) - low) / (high - low) - 1.0])
+        command = 2.0 * (np.asarray(angles) - low) / (high - low) - 1.0
+        cycle.append([round(float(x) / (1.0 + margin), 6) for x in command])
     return cycle
 
 

@@ -1,7 +1,7 @@
 """``PepperGrabLift-v0``: the Gymnasium environment of the grab-and-lift task.
 
 One step = one action: four normalised joint commands (RShoulderPitch, RElbowRoll, RHand,
-RShoulderRoll) in [-1, 1], mapped to target angles within the configured ranges and approached
+RShoulderRoll) in [-1, 1] (widened by ``env.action_margin``), mapped to target angles within the configured ranges and approached
 at constant speed (``arm.action_mode``: for ``action_duration``, or until reached). The reward
 is the exported reward model's success probability on the mouth-camera frame rendered after the
 action at ``env.reward_camera`` (160x120 by default, the classifier's input size), optionally
@@ -62,6 +62,9 @@ def env_deviations(arm: ArmConfig, env: EnvConfig, representation: str | None = 
     if env.reward_history_pad != 0.0 and representation in (None, "rewards15"):
         notes.append(f"rewards15 history starts filled with {env.reward_history_pad:g} (the paper does not say; "
                      "ours was 0)")
+    if env.action_margin > 0.0:
+        notes.append(f"actions widened by a margin {env.action_margin:g}: the arm gets clip((1 + m) a, -1, 1), so "
+                     f"|a| >= {1.0 / (1.0 + env.action_margin):.3f} is a range's bound")
     if arm.action_mode == "reach":
         notes.append(f"reach actions (joints reach the commanded pose, at most {arm.max_action_duration:g} s; "
                      f"a reading of the paper's constant-speed actions)")
@@ -69,6 +72,17 @@ def env_deviations(arm: ArmConfig, env: EnvConfig, representation: str | None = 
         notes.append(f"delta actions (each command is a joint velocity for {arm.action_duration:g} s; "
                      f"a reading of the paper's constant-speed actions)")
     return notes
+
+
+def widen_action(action: np.ndarray, margin: float) -> np.ndarray:
+    """The command the arm gets for ``action``: ``clip((1 + margin) action, -1, 1)``; ``action`` itself at 0.
+
+    A tanh actor only nears +-1, so a command at a range's bound (a joint limit, the hand fully open) is
+    copied short of it; with a margin, every action from ``1 / (1 + margin)`` on is that bound.
+    """
+    if margin == 0.0:
+        return action
+    return np.clip((1.0 + margin) * action, -1.0, 1.0).astype(action.dtype)
 
 
 class PepperGrabLiftEnv(gym.Env):
@@ -97,7 +111,7 @@ class PepperGrabLiftEnv(gym.Env):
         action = np.asarray(action, dtype=np.float32)
         if action.shape != (4,) or not np.all(np.isfinite(action)):
             raise ValueError(f"action must be 4 finite numbers in [-1, 1], got {action!r}")
-        self.scene.act(action)
+        self.scene.act(widen_action(action, self.settings.env.action_margin))
         frame, info = self._observe()
         if info["ended_on_success"]:
             return frame, info["reward"], not self.settings.env.success_bootstrap, \

@@ -91,7 +91,8 @@ class TrainSpec:
 
         cfg = params.policy
         demonstrations = cfg.demonstrations.for_representation(representation)
-        cycle = (tuple(map(tuple, grasp_cycle(params.demo, params.arm, cfg.demonstrations.aim)))
+        cycle = (tuple(map(tuple, grasp_cycle(params.demo, params.arm, cfg.demonstrations.aim,
+                                                  params.env.action_margin)))
                  if demonstrations else ())
         notes = env_deviations(params.arm, params.env, representation)
         ranges = params.ablation.settings[cfg.setting].get("arm", {}).get("ranges", {})

@@ -113,6 +113,7 @@ env:                       # the Gymnasium env PepperGrabLift-v0
   reward_temperature: 1.0  # reward = softmax(logits / T)[success]; 1 = the classifier's probability (paper)
   success_bootstrap: false # true: a predicted success ends the episode as truncated (value bootstrapped)
   reward_history_pad: 0.0  # rewards15 starts filled with this (paper: unsaid); 0.5 shows the step count at T 1
+  action_margin: 0.0       # the arm gets clip((1 + m) action, -1, 1): bounds reachable by a tanh actor; 0 = the paper
 
 representations:           # resources of the state representations (stage prepare_representation)
   pca:                     # pca50: fitted on classifier.train_sessions only

@@ -99,6 +99,7 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("mining.min_probability", 1.0, "mining.min_probability"),           # keeps nothing
     ("mining", KeyError, "mining"),                                       # missing section
     ("env.reward_history_pad", 1.5, "env.reward_history_pad"),           # not a probability
+    ("env.action_margin", -0.1, "env.action_margin"),                    # would narrow the ranges
     ("policy.demonstrations.sigma", -0.1, "policy.demonstrations.sigma"),  # negative noise
     ("policy.demonstrations.episodes", 2.5, "policy.demonstrations.episodes"),  # float for int
     ("policy.demonstrations", KeyError, "policy.demonstrations"),        # missing section

@@ -36,6 +36,20 @@ def test_grasp_cycle_is_the_demo_grasp_as_normalised_reach_commands(smoke_params
         grasp_cycle(smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "incremental"}))
 
 
+def test_grasp_cycle_with_a_margin_is_the_cycle_the_env_widens_back(smoke_params):
+    from pepperlift.env import widen_action
+
+    arm = smoke_params.arm.model_copy(update={"action_mode": "reach"})
+    plain = np.array(grasp_cycle(smoke_params.demo, arm))
+    narrowed = np.array(grasp_cycle(smoke_params.demo, arm, margin=0.1))
+    assert np.all(np.abs(narrowed) <= 1.0 / 1.1 + 1e-6)
+    np.testing.assert_allclose(widen_action(narrowed.astype(np.float32), 0.1), plain, atol=2e-6)
+    at_bound = np.abs(plain) == 1.0
+    assert at_bound.any() and np.all(np.abs(widen_action(narrowed, 0.1))[at_bound] == 1.0)  # exactly the bounds
+    delta = smoke_params.arm.model_copy(update={"action_mode": "delta"})
+    np.testing.assert_allclose(np.array(grasp_cycle(smoke_params.demo, delta, margin=0.25)) * 1.25, DELTA_GRASP)
+
+
 def test_noisy_commands_add_the_rng_stream_to_the_cycle_and_clip():
     cycle = np.array([[0.0, 0.5, -0.5, 0.9], [0.2, 0.2, 0.2, 0.2]])
     commands = noisy_commands(cycle, np.array([0, 3, 1]), 0.1, np.random.default_rng(7))

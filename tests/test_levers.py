@@ -58,6 +58,24 @@ def test_predicted_success_ends_the_episode_as_terminal_or_truncated(env_setting
         env.close()
 
 
+def test_action_margin_widens_the_action_so_the_bounds_are_inside_tanh_reach(env_settings):
+    from pepperlift.env import widen_action
+
+    action = np.array([0.95, -0.95, 0.5, 1.0 / 1.1], np.float32)
+    assert widen_action(action, 0.0) is action  # off: the action itself, bit for bit
+    np.testing.assert_allclose(widen_action(action, 0.1), [1.0, -1.0, 0.55, 1.0], rtol=1e-6)
+    assert widen_action(action, 0.1).dtype == np.float32
+    env = make(_settings(env_settings, arm={"action_mode": "reach"}, env={"action_margin": 0.1}))
+    try:
+        env.reset(seed=0)
+        env.step(np.array([0.93, -0.92, 0.0, 0.5], np.float32))
+        arm = env.unwrapped.scene.arm
+        np.testing.assert_allclose(arm.targets, arm.command_to_angles([1.0, -1.0, 0.0, 0.55]), atol=1e-6)
+        assert arm.targets[0] == arm.high[0] and arm.targets[1] == arm.low[1]  # on the bounds, not short of them
+    finally:
+        env.close()
+
+
 def test_reach_actions_last_the_travel_time_and_three_of_them_grasp(smoke_params):
     arm = smoke_params.arm.model_copy(update={"action_mode": "reach"})
     with GrabLiftScene(smoke_params.scene, smoke_params.camera, arm, smoke_params.grasp) as scene:
@@ -118,8 +136,10 @@ def test_evaluation_scores_a_scripted_grasp_1_and_holding_still_0(env_settings, 
 def test_deviations_name_every_lever_that_is_on(smoke_params):
     assert env_deviations(smoke_params.arm, smoke_params.env) == []
     notes = env_deviations(smoke_params.arm.model_copy(update={"action_mode": "reach"}),
-                           smoke_params.env.model_copy(update={"reward_temperature": 3.0, "success_bootstrap": True}))
-    assert [note.split(" ")[0] for note in notes] == ["reward", "episodes", "reach"]
+                           smoke_params.env.model_copy(update={"reward_temperature": 3.0, "success_bootstrap": True,
+                                                               "action_margin": 0.1}))
+    assert [note.split(" ")[0] for note in notes] == ["reward", "episodes", "actions", "reach"]
+    assert "|a| >= 0.909 is a range's bound" in notes[2]
 
 
 def test_open_loop_policy_reads_the_step_off_the_padding():
