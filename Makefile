@@ -12,14 +12,16 @@ setup: venv meshes
 
 venv: $(STAMP)
 
-# pip byte-compiles the packages at install: keep it. This image sets PYTHONDONTWRITEBYTECODE=1, so
-# without those .pyc files every stage process compiles TensorFlow and torch from source again
-# (measured: `--no-compile` made `make test` 1184 s instead of 741 s).
+# The packages' .pyc files are needed: this image sets PYTHONDONTWRITEBYTECODE=1, so without them every
+# stage process compiles TensorFlow and torch from source again (measured: no .pyc made `make test` 1184 s
+# instead of 741 s). pip compiles them one file at a time; compileall does it on every core (-j 0). Its
+# exit status is 1 when a file does not compile (some wheels ship templates), which pip ignores too.
 $(STAMP): requirements.txt requirements.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip==25.3
-	$(PY) -m pip install --quiet -r requirements.txt -c requirements.lock
+	$(PY) -m pip install --quiet --no-compile -r requirements.txt -c requirements.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m compileall -qq -j 0 $(VENV)/lib || true
 	rm -f $(VENV)/.installed-*
 	touch $@
 
