@@ -86,10 +86,10 @@ def winner(rows: dict, settings: list[str], cells: int | None = None) -> str:
     if cells is not None:
         complete = [s for s in settings if sum(len(r["seeds"]) for r in rows.values() if r["setting"] == s) >= cells]
         settings = complete or settings
-    def score(setting: str) -> tuple:
+    def score(setting: str) -> tuple:  # means at the rows' 6 decimals: equal success is a tie, not float noise
         mine = [row for row in rows.values() if row["setting"] == setting]
-        return (float(np.mean([r["gt_success_rate"]["mean"] for r in mine])),
-                -float(np.mean([r["disagreement_rate"]["mean"] for r in mine])), -settings.index(setting))
+        return (round(float(np.mean([r["gt_success_rate"]["mean"] for r in mine])), 6),
+                -round(float(np.mean([r["disagreement_rate"]["mean"] for r in mine])), 6), -settings.index(setting))
 
     return max(settings, key=score)
 

@@ -200,6 +200,15 @@ def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
     lucky = aggregate(cells + [_cell("d", "ddpg", 0, 0.9, 0.0)], ["a", "b", "d"], ["ddpg"])
     assert winner(lucky, ["a", "b", "d"]) == "d" and winner(lucky, ["a", "b", "d"], cells=2) == "b"
     assert winner(aggregate([_cell("d", "ddpg", 0, 0.9, 0.0)], ["d"], ["ddpg"]), ["d"], cells=2) == "d"  # none complete
+    # 174 of 180 validation episodes each: a tie on GT success (0.955556 and 0.977778 average to
+    # 0.9666669999999999 in floats, not 0.966667), broken by disagreement.
+    tied = aggregate([_cell("e", algo, seed, gt, 0.0) for algo, gts in (("ddpg", (1.0, 0.966667, 0.9)),
+                                                                          ("td3", (1.0, 1.0, 0.933333)))
+                      for seed, gt in enumerate(gts)]
+                     + [_cell("f", algo, seed, gt, 0.033333 * (seed != 1)) for algo, gts in
+                        (("ddpg", (1.0, 0.933333, 0.966667)), ("td3", (0.966667,) * 3)) for seed, gt in enumerate(gts)],
+                     ["f", "e"], ["ddpg", "td3"])
+    assert winner(tied, ["f", "e"]) == "e"
     with pytest.raises(ValueError, match="no ablation row to choose from"):
         winner({}, ["a"])
     text = markdown(partial, "a", "rewards15", 10000, 200000, missing=["c-ddpg-rewards15-s0"])
