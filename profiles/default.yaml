@@ -288,6 +288,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1, gradient_steps: 2}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
+    reach_pad_demos_aimed_pitch_s03_retry_select_m10:  # the default with an action margin 0.1: the cycle's at-bound commands at +-0.909, where TD3's tanh actor can reach (and overshoot onto) them
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5, action_margin: 0.1}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
+        selection: {every: 2000}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -296,4 +303,4 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_g2]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10]  # the study `dvc repro ablation/dvc.yaml` runs
