@@ -4,6 +4,7 @@
 # then metrics/ablation.json and reports/ablation.md (winner chosen on validation, never test).
 vars:
   - ../params.yaml:ablation
+  - revalidation.yaml
 stages:
   ablation_cell:
     matrix:
@@ -64,6 +65,66 @@ stages:
       - metrics/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json:
           cache: false
 
+  # More validation episodes for the actors some settings' cells kept (ablation/revalidation.yaml), without
+  # retraining: the report uses them in place of the cells' own 30.
+  ablation_revalidate:
+    matrix:
+      setting: ${revalidation.settings}
+      algo: ${ablation.algorithms}
+      seed: ${ablation.seeds}
+    wdir: ..
+    cmd: python stages/ablation_revalidate.py --setting ${item.setting} --algo ${item.algo} --seed ${item.seed}
+    deps:
+      - stages/ablation_revalidate.py
+      - stages/common.py
+      - pepperlift/ablation.py
+      - pepperlift/artifacts.py
+      - pepperlift/classifier.py
+      - pepperlift/config.py
+      - pepperlift/dataset.py
+      - pepperlift/demonstrations.py
+      - pepperlift/encoders.py
+      - pepperlift/env.py
+      - pepperlift/evaluation.py
+      - pepperlift/host.py
+      - pepperlift/io.py
+      - pepperlift/joints.py
+      - pepperlift/meshes.py
+      - pepperlift/pca.py
+      - pepperlift/policy.py
+      - pepperlift/report.py
+      - pepperlift/representations.py
+      - pepperlift/reward.py
+      - pepperlift/robot.py
+      - pepperlift/scene.py
+      - pepperlift/sheets.py
+      - pepperlift/sim.py
+      - pepperlift/task.py
+      - pepperlift/timing.py
+      - pepperlift/assets
+      - models/reward
+      - models/representations/rewards15
+      - models/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}
+      - metrics/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json
+    params:
+      - scene
+      - camera
+      - arm
+      - grasp
+      - env
+      - reward.runtime
+      - ablation.representation
+      - ablation.run
+      - ablation.validation_seed
+      - ablation.validation_episodes
+      - ablation.settings.${item.setting}
+      - ablation/revalidation.yaml:
+          - revalidation.episodes
+          - revalidation.settings
+    outs:
+      - metrics/ablation_revalidation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json:
+          cache: false
+
   ablation_report:
     wdir: ..
     cmd: python stages/ablation_report.py
@@ -77,10 +138,13 @@ stages:
       - pepperlift/report.py
       - pepperlift/sheets.py
       - metrics/ablation
+      - metrics/ablation_revalidation
       - models/reward
     params:
       - ablation
       - policy.setting
+      - ablation/revalidation.yaml:
+          - revalidation
     outs:
       - metrics/ablation.json:
           cache: false

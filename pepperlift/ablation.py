@@ -1,7 +1,8 @@
 """The lever study: aggregate per-cell validation results and choose the winning setting.
 
 Each cell (setting x algorithm x seed) was trained on ``ablation.representation`` and scored on
-validation episodes only; the winner is chosen on those, never on the test episodes.
+validation episodes only; the winner is chosen on those, never on the test episodes. A cell whose kept
+actor was scored again on more validation episodes (``revalidation``) counts with those figures.
 """
 
 from __future__ import annotations
@@ -36,6 +37,49 @@ def out_hash(lock: dict, path: str) -> str | None:
     return None
 
 
+def parse_revalidation(raw: object, run: list[str], validation_episodes: int,
+                       source: str = "ablation/revalidation.yaml") -> tuple[int, list[str]]:
+    """``{"revalidation": {"episodes": N, "settings": [...]}}`` checked: N an integer above the cells' own
+    ``validation_episodes``, the settings distinct names in ``run``. ValueError naming the key otherwise."""
+    section = raw.get("revalidation") if isinstance(raw, dict) else None
+    if not isinstance(section, dict) or set(section) != {"episodes", "settings"}:
+        raise ValueError(f"{source}: needs exactly `revalidation: {{episodes: N, settings: [...]}}`, got {raw!r}")
+    episodes, settings = section["episodes"], section["settings"]
+    if type(episodes) is not int or not validation_episodes < episodes <= 100_000:
+        raise ValueError(f"{source}: revalidation.episodes must be an integer above ablation.validation_episodes "
+                         f"({validation_episodes}) and at most 100000, got {episodes!r}")
+    if not isinstance(settings, list) or not settings or not all(isinstance(s, str) for s in settings):
+        raise ValueError(f"{source}: revalidation.settings must be a non-empty list of setting names, got {settings!r}")
+    unknown = [s for s in settings if s not in run]
+    if unknown or len(set(settings)) != len(settings):
+        raise ValueError(f"{source}: revalidation.settings {settings} must be distinct names from ablation.run "
+                         f"{list(run)}" + (f" ({unknown} are not)" if unknown else " (one is repeated)"))
+    return episodes, list(settings)
+
+
+def revalidated(cells: list[dict], revalidations: dict[str, dict], lock: dict,
+                representation: str) -> tuple[list[dict], list[str]]:
+    """``cells`` with each one's validation figures replaced by its revalidation's (``revalidations``: cell
+    name -> the stage's record), where ``lock`` (ablation/dvc.lock) shows that the revalidation scored the
+    actor the cell holds now. Also the names of revalidations left out: out of date (another actor) or
+    disagreeing with the cell's own episodes, which are their first ones."""
+    merged, stale = [], []
+    for cell in cells:
+        name = f"{cell['setting']}-{cell['algorithm']}-{representation}-s{cell['seed']}"
+        record = revalidations.get(name)
+        if record is None:
+            merged.append(cell)
+            continue
+        actor = f"models/ablation/{name}"
+        scored = dep_hash(lock, f"ablation_revalidate@{cell['setting']}-{cell['algorithm']}-{cell['seed']}", actor)
+        if scored is None or scored != out_hash(lock, actor) or not record.get("matches_cell_validation"):
+            stale.append(name)
+            merged.append(cell)
+            continue
+        merged.append({**cell, "validation": record["validation"], "cell_validation": cell["validation"]})
+    return merged, stale
+
+
 def aggregate(cells: list[dict], settings: list[str], algorithms: list[str],
               reward_models: dict[tuple[str, str, int], str | None] | None = None,
               current: str | None = None) -> dict:
@@ -54,6 +98,9 @@ def aggregate(cells: list[dict], settings: list[str], algorithms: list[str],
                 "setting": setting, "algorithm": algorithm, "seeds": [c["seed"] for c in runs],
                 "overrides": runs[0]["overrides"], "deviations": runs[0]["deviations"],
                 "validation_episodes": [c["validation"]["episodes"] for c in runs],
+                # the cells' own validation GT success, where a revalidation replaced it (None: not replaced)
+                "cell_validation_gt_success_rate": [(c.get("cell_validation") or {}).get("gt_success_rate")
+                                                    for c in runs],
                 **{figure: _stats([c["validation"][figure] for c in runs]) for figure in FIGURES},
                 "train_gt_success_rate": _stats([c["train"]["gt_success_rate"] for c in runs]),
                 "first_gt_success_step": firsts,
@@ -99,9 +146,9 @@ def _pct(stats: dict) -> str:
 
 
 def markdown(rows: dict, chosen: str, representation: str, timesteps: int, validation_seed: int,
-             missing: list[str] = (), trained: str | None = None) -> str:
+             missing: list[str] = (), trained: str | None = None, left_out: list[str] = ()) -> str:
     """The report; ``trained`` is the setting the main pipeline trains (``policy.setting``), named beside
-    the chosen one."""
+    the chosen one; ``left_out``: revalidations not used (see :func:`revalidated`)."""
     lines = [
         "# Ablation: what makes the reward-state policy lift the cube",
         "",
@@ -110,9 +157,9 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
         "mean ± std over seeds, and the best seed. GT = the simulator's ground truth (cube held and lifted); "
         "predicted = episodes the reward model ended; disagreement = episodes where the two differ.",
         "",
-        "| setting | algorithm | GT success % | predicted success % | disagreement % | first GT success (step, per seed) "
-        "| actor kept (step, per seed) | train s (mean) | overrides |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| setting | algorithm | GT success % | predicted success % | disagreement % | validation episodes (per seed) "
+        "| first GT success (step, per seed) | actor kept (step, per seed) | train s (mean) | overrides |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows.values():
         firsts = ", ".join("–" if f is None else str(f) for f in row["first_gt_success_step"])
@@ -120,7 +167,8 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
         lines.append(f"| {row['setting']}{'' if _current(row) else ' †'}"
                      f"{' **(chosen)**' if row['setting'] == chosen else ''} | "
                      f"{row['algorithm'].upper()} | {_pct(row['gt_success_rate'])} | "
-                     f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | {firsts} | {kept} | "
+                     f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | "
+                     f"{', '.join(str(n) for n in row.get('validation_episodes', []))} | {firsts} | {kept} | "
                      f"{row['train_seconds']['mean']:.0f} | `{row['overrides'] or 'SB3 defaults, paper protocol'}` |")
     lines += [""]
     stale = [row for row in rows.values() if not _current(row)]
@@ -130,6 +178,19 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
                   "classifier trained elsewhere (another CPU gives other weights) scores other poses, so these rows "
                   "are history, not comparable with the others, and cannot be chosen while a setting trained with "
                   "today's reward model has a row. `dvc repro ablation/dvc.yaml` re-runs them.", ""]
+    revalidated_rows = [row for row in rows.values()
+                        if any(v is not None for v in row.get("cell_validation_gt_success_rate", []))]
+    if revalidated_rows:
+        lines += ["Rows with more validation episodes than the others: their cells' kept actors were scored again "
+                  "without retraining (`ablation/revalidation.yaml`, stage `ablation_revalidate`), on episodes whose "
+                  "first ones are the cells' own; the cells' own GT success %: " + "; ".join(
+                      f"{row['setting']} {row['algorithm'].upper()} " + ", ".join(
+                          "–" if v is None else f"{100 * v:.1f}" for v in row["cell_validation_gt_success_rate"])
+                      for row in revalidated_rows) + ".", ""]
+    if left_out:
+        lines += [f"Revalidations left out ({len(left_out)}: they scored another actor than the cell holds now, or their "
+                  "first episodes differ from the cell's own; `dvc repro ablation/dvc.yaml` re-runs them): "
+                  + ", ".join(left_out) + ".", ""]
     lines += [f"Chosen on validation GT success (mean over algorithms and seeds): **{chosen}**.", ""]
     if trained is not None:
         lines += [f"The main pipeline trains `policy.setting` **{trained}**" + (

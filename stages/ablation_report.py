@@ -8,7 +8,7 @@ import sys
 import yaml
 
 from common import ROOT, load_params
-from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, winner
+from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated, winner
 from pepperlift.io import atomic_write_bytes, write_json
 
 
@@ -35,6 +35,18 @@ def main() -> None:
     except (OSError, yaml.YAMLError) as error:
         print(f"error: cannot read a dvc.lock: {error}", file=sys.stderr)
         raise SystemExit(2) from None
+    # Revalidations (ablation/revalidation.yaml): more validation episodes for some settings' kept actors.
+    try:
+        episodes, settings = parse_revalidation(yaml.safe_load((ROOT / "ablation" / "revalidation.yaml").read_text()),
+                                                list(cfg.run), cfg.validation_episodes)
+        revalidated_names = [f"{s}-{a}-{cfg.representation}-s{seed}" for s in settings for a in cfg.algorithms
+                             for seed in cfg.seeds]
+        paths = {name: ROOT / "metrics" / "ablation_revalidation" / f"{name}.json" for name in revalidated_names}
+        records = {name: json.loads(path.read_text()) for name, path in paths.items() if path.exists()}
+    except (OSError, ValueError, yaml.YAMLError) as error:
+        print(f"error: cannot read the revalidation: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    cells, left_out = revalidated(cells, records, cell_lock, cfg.representation)
     reward_models = {(s, a, seed): dep_hash(cell_lock, f"ablation_cell@{s}-{a}-{seed}", "models/reward")
                      for s in cfg.run for a in cfg.algorithms for seed in cfg.seeds}
     current = out_hash(main_lock, "models/reward")
@@ -45,9 +57,11 @@ def main() -> None:
     write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
                                                    "validation_seed": cfg.validation_seed, "chosen": chosen,
                                                    "trained": params.policy.setting, "reward_model": reward_model,
+                                                   "revalidation": {"episodes": episodes, "settings": settings,
+                                                                    "left_out": left_out},
                                                    "rows": rows, "missing": missing})
     text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed, missing,
-                    trained=params.policy.setting)
+                    trained=params.policy.setting, left_out=left_out)
     text += (f"Today's reward model: {reward_model['config']}, round {reward_model.get('round', 1)} "
              f"({reward_model.get('mined_frames', 0)} mined hard frames), md5 {(current or 'unrecorded')[:8]}.\n")
     atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())

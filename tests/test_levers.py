@@ -3,11 +3,14 @@ with ground truth, and the ablation's aggregation."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 
 from pepperlift.joints import ARM_JOINTS
-from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, winner
+from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated, winner
 from pepperlift.env import EnvSettings, env_deviations, make
 from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, run_episode, summarize, wilson_interval
 from pepperlift.representations import wrap
@@ -238,3 +241,76 @@ def test_ablation_rows_trained_with_another_reward_model_are_marked_and_cannot_w
     assert "| a † | DDPG |" in text and "| b **(chosen)** | DDPG |" in text and "| c † | DDPG |" in text
     assert "dvc.lock records old.dir, unrecorded" in text
     assert "†" not in markdown(aggregate(cells, ["a"], ["ddpg"]), "a", "rewards15", 10000, 200000)
+
+
+def _revalidation(setting, algorithm, seed, gt, disagreement=0.0, matches=True, episodes=200):
+    return {"cell": f"{setting}-{algorithm}-rewards15-s{seed}", "matches_cell_validation": matches,
+            "validation": {"episodes": episodes, "gt_success_rate": gt, "predicted_success_rate": gt,
+                           "disagreement_rate": disagreement, "avg_reward": 1.0}}
+
+
+def _revalidation_lock(cells: dict[str, tuple[str | None, str | None]]) -> dict:
+    """ablation/dvc.lock with, per cell (setting, algorithm, seed), the actor its ablation_cell wrote and the one
+    its ablation_revalidate scored (None: that stage has no entry)."""
+    stages = {}
+    for (setting, algorithm, seed), (written, scored) in cells.items():
+        actor = f"models/ablation/{setting}-{algorithm}-rewards15-s{seed}"
+        stages[f"ablation_cell@{setting}-{algorithm}-{seed}"] = {"outs": [{"path": actor, "md5": written}]}
+        if scored is not None:
+            stages[f"ablation_revalidate@{setting}-{algorithm}-{seed}"] = {"deps": [{"path": actor, "md5": scored}]}
+    return {"stages": stages}
+
+
+def test_revalidation_settings_and_episodes_are_checked_before_anything_runs():
+    run = ["a", "b"]
+    assert parse_revalidation({"revalidation": {"episodes": 200, "settings": ["b"]}}, run, 30) == (200, ["b"])
+    for raw, message in [({"revalidation": {"episodes": 200}}, "needs exactly"),
+                         ({"revalidation": {"episodes": 200, "settings": ["a"], "seeds": [0]}}, "needs exactly"),
+                         (None, "needs exactly"),
+                         ({"revalidation": {"episodes": 30, "settings": ["a"]}}, "above ablation.validation_episodes \\(30\\)"),
+                         ({"revalidation": {"episodes": True, "settings": ["a"]}}, "revalidation.episodes"),
+                         ({"revalidation": {"episodes": "200", "settings": ["a"]}}, "revalidation.episodes"),
+                         ({"revalidation": {"episodes": 200, "settings": []}}, "non-empty list"),
+                         ({"revalidation": {"episodes": 200, "settings": "a"}}, "non-empty list"),
+                         ({"revalidation": {"episodes": 200, "settings": ["a", "c"]}}, "\\['c'\\] are not"),
+                         ({"revalidation": {"episodes": 200, "settings": ["a", "a"]}}, "one is repeated")]:
+        with pytest.raises(ValueError, match=message):
+            parse_revalidation(raw, run, 30, source="x.yaml")
+    # The committed file names settings the committed study runs.
+    root = Path(__file__).resolve().parent.parent
+    ablation = yaml.safe_load((root / "params.yaml").read_text())["ablation"]
+    episodes, settings = parse_revalidation(yaml.safe_load((root / "ablation" / "revalidation.yaml").read_text()),
+                                            ablation["run"], ablation["validation_episodes"])
+    assert episodes > ablation["validation_episodes"] and settings
+
+
+def test_revalidated_actors_replace_their_cells_figures_and_can_break_a_tie():
+    # Two settings tied on 30 episodes a cell; on 200 episodes of the same actors, b lifts more.
+    cells = [_cell(s, "ddpg", seed, 29 / 30) for s in ("a", "b") for seed in (0, 1)]
+    assert winner(aggregate(cells, ["a", "b"], ["ddpg"]), ["a", "b"]) == "a"  # tie: the earlier setting
+    records = {f"{s}-ddpg-rewards15-s{seed}": _revalidation(s, "ddpg", seed, gt)
+               for s, gts in (("a", (0.94, 0.95)), ("b", (0.97, 0.975))) for seed, gt in enumerate(gts)}
+    lock = _revalidation_lock({(s, "ddpg", seed): ("h", "h") for s in ("a", "b") for seed in (0, 1)})
+    merged, stale = revalidated(cells, records, lock, "rewards15")
+    rows = aggregate(merged, ["a", "b"], ["ddpg"])
+    assert stale == [] and winner(rows, ["a", "b"]) == "b"
+    assert rows["b-ddpg"]["gt_success_rate"] == {"mean": 0.9725, "std": 0.0025, "best": 0.975}
+    assert rows["b-ddpg"]["validation_episodes"] == [200, 200]
+    assert rows["b-ddpg"]["cell_validation_gt_success_rate"] == [pytest.approx(29 / 30)] * 2
+    assert cells[0]["validation"]["episodes"] == 30  # the inputs are left as they were
+    text = markdown(rows, "b", "rewards15", 10000, 200000)
+    assert "| 200, 200 |" in text and "the cells' own GT success %: a DDPG 96.7, 96.7; b DDPG 96.7, 96.7." in text
+    assert "Revalidations left out" not in text
+    # Not used: one scored another actor than the cell holds now, one has no lock entry, one whose first
+    # episodes came out otherwise than the cell's own; the cell keeps its own figures.
+    lock = _revalidation_lock({("a", "ddpg", 0): ("h", "h"), ("a", "ddpg", 1): ("h", "h"),
+                               ("b", "ddpg", 0): ("new", "old"), ("b", "ddpg", 1): ("h", None)})
+    merged, stale = revalidated(cells, records, lock, "rewards15")
+    assert stale == ["b-ddpg-rewards15-s0", "b-ddpg-rewards15-s1"]
+    rows = aggregate(merged, ["a", "b"], ["ddpg"])
+    assert rows["b-ddpg"]["validation_episodes"] == [30, 30] and winner(rows, ["a", "b"]) == "b"  # a: 94.5 %
+    records["a-ddpg-rewards15-s0"]["matches_cell_validation"] = False
+    merged, stale = revalidated(cells, records, lock, "rewards15")
+    assert stale == ["a-ddpg-rewards15-s0", "b-ddpg-rewards15-s0", "b-ddpg-rewards15-s1"]
+    text = markdown(aggregate(merged, ["a", "b"], ["ddpg"]), "a", "rewards15", 10000, 200000, left_out=stale)
+    assert "Revalidations left out (3: " in text and "a-ddpg-rewards15-s0, b-ddpg-rewards15-s0" in text

@@ -185,6 +185,16 @@ def test_bad_params_fail_naming_the_key_before_any_side_effect(repo, path, value
     assert snapshot(root) == before
 
 
+def test_a_revalidation_of_a_setting_it_does_not_name_fails_before_any_side_effect(repo):
+    root = repo["root"]
+    before = snapshot(root)
+    result = run(root, sys.executable, "stages/ablation_revalidate.py", "--setting", "sb3_defaults", "--algo", "ddpg",
+                 "--seed", "0", check=False, timeout=300)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "ablation/revalidation.yaml: revalidation.settings" in result.stderr and "'sb3_defaults'" in result.stderr
+    assert snapshot(root) == before
+
+
 def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(repo):
     root = repo["root"]
     original, lock = (root / "params.yaml").read_text(), (root / "dvc.lock").read_bytes()
