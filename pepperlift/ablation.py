@@ -2,7 +2,8 @@
 
 Each cell (setting x algorithm x seed) was trained on ``ablation.representation`` and scored on
 validation episodes only; the winner is chosen on those, never on the test episodes. A cell whose kept
-actor was scored again on more validation episodes (``revalidation``) counts with those figures.
+actor was scored again on more validation episodes (``revalidation``) counts with those figures, once every
+cell the revalidation covers has been.
 """
 
 from __future__ import annotations
@@ -57,12 +58,16 @@ def parse_revalidation(raw: object, run: list[str], validation_episodes: int,
     return episodes, list(settings)
 
 
-def revalidated(cells: list[dict], revalidations: dict[str, dict], lock: dict,
-                representation: str) -> tuple[list[dict], list[str]]:
+def revalidated(cells: list[dict], revalidations: dict[str, dict], lock: dict, representation: str,
+                expected: list[str] | None = None) -> tuple[list[dict], list[str], list[str]]:
     """``cells`` with each one's validation figures replaced by its revalidation's (``revalidations``: cell
     name -> the stage's record), where ``lock`` (ablation/dvc.lock) shows that the revalidation scored the
-    actor the cell holds now. Also the names of revalidations left out: out of date (another actor) or
-    disagreeing with the cell's own episodes, which are their first ones."""
+    actor the cell holds now. Also the names of revalidations left out (out of date: another actor; or
+    disagreeing with the cell's own episodes, which are their first ones) and of those still to run.
+
+    ``expected``: every cell the revalidation covers. Until each of them has a usable record, no cell's figures
+    are replaced (a choice must not set N episodes of some cells against 30 of others); the usable records are
+    then only reported (see :func:`revalidation_done`). None: replace wherever a record is usable."""
     merged, stale = [], []
     for cell in cells:
         name = f"{cell['setting']}-{cell['algorithm']}-{representation}-s{cell['seed']}"
@@ -77,7 +82,19 @@ def revalidated(cells: list[dict], revalidations: dict[str, dict], lock: dict,
             merged.append(cell)
             continue
         merged.append({**cell, "validation": record["validation"], "cell_validation": cell["validation"]})
-    return merged, stale
+    usable = {f"{c['setting']}-{c['algorithm']}-{representation}-s{c['seed']}" for c in merged if "cell_validation" in c}
+    pending = [name for name in expected or [] if name not in usable]
+    return (cells if pending else merged), stale, pending
+
+
+def revalidation_done(revalidations: dict[str, dict], left_out: list[str], pending: list[str]) -> dict[str, dict]:
+    """The usable revalidations of an incomplete run (``pending`` not empty), cell name -> GT successes and
+    episodes, for the report to show beside the cells' own figures; empty once the run is complete."""
+    if not pending:
+        return {}
+    return {name: {"gt_successes": round(r["validation"]["gt_success_rate"] * r["validation"]["episodes"]),
+                   "episodes": r["validation"]["episodes"]}
+            for name, r in sorted(revalidations.items()) if name not in left_out and name not in pending}
 
 
 def aggregate(cells: list[dict], settings: list[str], algorithms: list[str],
@@ -146,9 +163,11 @@ def _pct(stats: dict) -> str:
 
 
 def markdown(rows: dict, chosen: str, representation: str, timesteps: int, validation_seed: int,
-             missing: list[str] = (), trained: str | None = None, left_out: list[str] = ()) -> str:
+             missing: list[str] = (), trained: str | None = None, left_out: list[str] = (),
+             pending: list[str] = (), done: dict[str, dict] | None = None) -> str:
     """The report; ``trained`` is the setting the main pipeline trains (``policy.setting``), named beside
-    the chosen one; ``left_out``: revalidations not used (see :func:`revalidated`)."""
+    the chosen one; ``left_out``, ``pending``: revalidations not used and not run yet (see :func:`revalidated`);
+    ``done``: those of an incomplete revalidation that could be used (:func:`revalidation_done`)."""
     lines = [
         "# Ablation: what makes the reward-state policy lift the cube",
         "",
@@ -191,6 +210,12 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
         lines += [f"Revalidations left out ({len(left_out)}: they scored another actor than the cell holds now, or their "
                   "first episodes differ from the cell's own; `dvc repro ablation/dvc.yaml` re-runs them): "
                   + ", ".join(left_out) + ".", ""]
+    if pending:
+        lines += [f"Revalidation incomplete ({len(pending)} cells still to score: " + ", ".join(pending) + "): until "
+                  "every cell it covers is scored, the rows and the choice use the cells' own validation episodes."
+                  + (" Scored so far (GT lifts of episodes): " + "; ".join(
+                      f"{name} {d['gt_successes']} of {d['episodes']}" for name, d in (done or {}).items()) + "."
+                     if done else ""), ""]
     lines += [f"Chosen on validation GT success (mean over algorithms and seeds): **{chosen}**.", ""]
     if trained is not None:
         lines += [f"The main pipeline trains `policy.setting` **{trained}**" + (

@@ -8,7 +8,8 @@ import sys
 import yaml
 
 from common import ROOT, load_params
-from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated, winner
+from pepperlift.ablation import (aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated,
+                                 revalidation_done, winner)
 from pepperlift.io import atomic_write_bytes, write_json
 
 
@@ -46,7 +47,8 @@ def main() -> None:
     except (OSError, ValueError, yaml.YAMLError) as error:
         print(f"error: cannot read the revalidation: {error}", file=sys.stderr)
         raise SystemExit(2) from None
-    cells, left_out = revalidated(cells, records, cell_lock, cfg.representation)
+    cells, left_out, pending = revalidated(cells, records, cell_lock, cfg.representation, revalidated_names)
+    done = revalidation_done(records, left_out, pending)
     reward_models = {(s, a, seed): dep_hash(cell_lock, f"ablation_cell@{s}-{a}-{seed}", "models/reward")
                      for s in cfg.run for a in cfg.algorithms for seed in cfg.seeds}
     current = out_hash(main_lock, "models/reward")
@@ -58,10 +60,11 @@ def main() -> None:
                                                    "validation_seed": cfg.validation_seed, "chosen": chosen,
                                                    "trained": params.policy.setting, "reward_model": reward_model,
                                                    "revalidation": {"episodes": episodes, "settings": settings,
-                                                                    "left_out": left_out},
+                                                                    "left_out": left_out, "pending": pending,
+                                                                    "done": done},
                                                    "rows": rows, "missing": missing})
     text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed, missing,
-                    trained=params.policy.setting, left_out=left_out)
+                    trained=params.policy.setting, left_out=left_out, pending=pending, done=done)
     text += (f"Today's reward model: {reward_model['config']}, round {reward_model.get('round', 1)} "
              f"({reward_model.get('mined_frames', 0)} mined hard frames), md5 {(current or 'unrecorded')[:8]}.\n")
     atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())

@@ -10,7 +10,8 @@ import pytest
 import yaml
 
 from pepperlift.joints import ARM_JOINTS
-from pepperlift.ablation import aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated, winner
+from pepperlift.ablation import (aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated,
+                                revalidation_done, winner)
 from pepperlift.env import EnvSettings, env_deviations, make
 from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, run_episode, summarize, wilson_interval
 from pepperlift.representations import wrap
@@ -287,30 +288,61 @@ def test_revalidation_settings_and_episodes_are_checked_before_anything_runs():
 def test_revalidated_actors_replace_their_cells_figures_and_can_break_a_tie():
     # Two settings tied on 30 episodes a cell; on 200 episodes of the same actors, b lifts more.
     cells = [_cell(s, "ddpg", seed, 29 / 30) for s in ("a", "b") for seed in (0, 1)]
+    names = [f"{s}-ddpg-rewards15-s{seed}" for s in ("a", "b") for seed in (0, 1)]
     assert winner(aggregate(cells, ["a", "b"], ["ddpg"]), ["a", "b"]) == "a"  # tie: the earlier setting
     records = {f"{s}-ddpg-rewards15-s{seed}": _revalidation(s, "ddpg", seed, gt)
                for s, gts in (("a", (0.94, 0.95)), ("b", (0.97, 0.975))) for seed, gt in enumerate(gts)}
     lock = _revalidation_lock({(s, "ddpg", seed): ("h", "h") for s in ("a", "b") for seed in (0, 1)})
-    merged, stale = revalidated(cells, records, lock, "rewards15")
+    merged, stale, pending = revalidated(cells, records, lock, "rewards15", names)
     rows = aggregate(merged, ["a", "b"], ["ddpg"])
-    assert stale == [] and winner(rows, ["a", "b"]) == "b"
+    assert stale == [] and pending == [] and winner(rows, ["a", "b"]) == "b"
+    assert revalidation_done(records, stale, pending) == {}
     assert rows["b-ddpg"]["gt_success_rate"] == {"mean": 0.9725, "std": 0.0025, "best": 0.975}
     assert rows["b-ddpg"]["validation_episodes"] == [200, 200]
     assert rows["b-ddpg"]["cell_validation_gt_success_rate"] == [pytest.approx(29 / 30)] * 2
     assert cells[0]["validation"]["episodes"] == 30  # the inputs are left as they were
     text = markdown(rows, "b", "rewards15", 10000, 200000)
     assert "| 200, 200 |" in text and "the cells' own GT success %: a DDPG 96.7, 96.7; b DDPG 96.7, 96.7." in text
-    assert "Revalidations left out" not in text
+    assert "Revalidations left out" not in text and "Revalidation incomplete" not in text
     # Not used: one scored another actor than the cell holds now, one has no lock entry, one whose first
     # episodes came out otherwise than the cell's own; the cell keeps its own figures.
     lock = _revalidation_lock({("a", "ddpg", 0): ("h", "h"), ("a", "ddpg", 1): ("h", "h"),
                                ("b", "ddpg", 0): ("new", "old"), ("b", "ddpg", 1): ("h", None)})
-    merged, stale = revalidated(cells, records, lock, "rewards15")
-    assert stale == ["b-ddpg-rewards15-s0", "b-ddpg-rewards15-s1"]
+    merged, stale, pending = revalidated(cells, records, lock, "rewards15")  # no completeness asked: a's are used
+    assert stale == ["b-ddpg-rewards15-s0", "b-ddpg-rewards15-s1"] and pending == []
     rows = aggregate(merged, ["a", "b"], ["ddpg"])
     assert rows["b-ddpg"]["validation_episodes"] == [30, 30] and winner(rows, ["a", "b"]) == "b"  # a: 94.5 %
     records["a-ddpg-rewards15-s0"]["matches_cell_validation"] = False
-    merged, stale = revalidated(cells, records, lock, "rewards15")
+    merged, stale, pending = revalidated(cells, records, lock, "rewards15")
     assert stale == ["a-ddpg-rewards15-s0", "b-ddpg-rewards15-s0", "b-ddpg-rewards15-s1"]
     text = markdown(aggregate(merged, ["a", "b"], ["ddpg"]), "a", "rewards15", 10000, 200000, left_out=stale)
     assert "Revalidations left out (3: " in text and "a-ddpg-rewards15-s0, b-ddpg-rewards15-s0" in text
+
+
+def test_an_incomplete_revalidation_is_reported_but_changes_no_row_and_no_choice():
+    # Of the four cells the revalidation covers, one was scored (and could be used), one scored an older actor
+    # and two have no record: every row keeps its cells' own 30 episodes, so the choice stays the tie's.
+    cells = [_cell(s, "ddpg", seed, 29 / 30) for s in ("a", "b") for seed in (0, 1)]
+    names = [f"{s}-ddpg-rewards15-s{seed}" for s in ("a", "b") for seed in (0, 1)]
+    records = {"b-ddpg-rewards15-s0": _revalidation("b", "ddpg", 0, 0.985),
+               "b-ddpg-rewards15-s1": _revalidation("b", "ddpg", 1, 0.99)}
+    lock = _revalidation_lock({("a", "ddpg", 0): ("h", None), ("a", "ddpg", 1): ("h", None),
+                               ("b", "ddpg", 0): ("h", "h"), ("b", "ddpg", 1): ("new", "old")})
+    merged, stale, pending = revalidated(cells, records, lock, "rewards15", names)
+    assert merged == cells and stale == ["b-ddpg-rewards15-s1"]
+    assert pending == ["a-ddpg-rewards15-s0", "a-ddpg-rewards15-s1", "b-ddpg-rewards15-s1"]
+    rows = aggregate(merged, ["a", "b"], ["ddpg"])
+    assert rows["b-ddpg"]["validation_episodes"] == [30, 30] and winner(rows, ["a", "b"]) == "a"
+    done = revalidation_done(records, stale, pending)
+    assert done == {"b-ddpg-rewards15-s0": {"gt_successes": 197, "episodes": 200}}
+    text = markdown(rows, "a", "rewards15", 10000, 200000, left_out=stale, pending=pending, done=done)
+    assert ("Revalidation incomplete (3 cells still to score: a-ddpg-rewards15-s0, a-ddpg-rewards15-s1, "
+            "b-ddpg-rewards15-s1)") in text
+    assert "Scored so far (GT lifts of episodes): b-ddpg-rewards15-s0 197 of 200." in text
+    assert "Rows with more validation episodes" not in text
+    # The last records arrive: the revalidation is complete and its figures decide.
+    records["a-ddpg-rewards15-s0"] = _revalidation("a", "ddpg", 0, 0.95)
+    records["a-ddpg-rewards15-s1"] = _revalidation("a", "ddpg", 1, 0.95)
+    lock = _revalidation_lock({(s, "ddpg", seed): ("h", "h") for s in ("a", "b") for seed in (0, 1)})
+    merged, stale, pending = revalidated(cells, records, lock, "rewards15", names)
+    assert stale == pending == [] and winner(aggregate(merged, ["a", "b"], ["ddpg"]), ["a", "b"]) == "b"
