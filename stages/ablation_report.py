@@ -54,7 +54,13 @@ def main() -> None:
     current = out_hash(main_lock, "models/reward")
     rows = aggregate(cells, list(cfg.run), list(cfg.algorithms), reward_models, current)
     chosen = winner(rows, list(cfg.run), cells=len(cfg.algorithms) * len(cfg.seeds))
-    reward_model = json.loads((ROOT / "models" / "reward" / "manifest.json").read_text())["chosen"]
+    manifest = ROOT / "models" / "reward" / "manifest.json"
+    try:
+        reward_model = json.loads(manifest.read_text())["chosen"]
+    except (OSError, ValueError, KeyError) as error:
+        print(f"error: cannot read the reward model's manifest {manifest.relative_to(ROOT)} ({error!r}); "
+              "`dvc repro export_reward` makes it", file=sys.stderr)
+        raise SystemExit(2) from None
     reward_model["md5"] = current
     write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
                                                    "validation_seed": cfg.validation_seed, "chosen": chosen,

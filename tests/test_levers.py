@@ -3,6 +3,9 @@ with ground truth, and the ablation's aggregation."""
 
 from __future__ import annotations
 
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -346,3 +349,20 @@ def test_an_incomplete_revalidation_is_reported_but_changes_no_row_and_no_choice
     lock = _revalidation_lock({(s, "ddpg", seed): ("h", "h") for s in ("a", "b") for seed in (0, 1)})
     merged, stale, pending = revalidated(cells, records, lock, "rewards15", names)
     assert stale == pending == [] and winner(aggregate(merged, ["a", "b"], ["ddpg"]), ["a", "b"]) == "b"
+
+
+def test_the_ablation_report_without_a_reward_model_names_it_and_writes_nothing(tmp_path):
+    # A copy of the committed study (cells, lock files, params) without models/reward: the stage must say which
+    # file is missing and how to make it, and leave metrics/ablation.json and reports/ablation.md as they were.
+    root = Path(__file__).resolve().parent.parent
+    for folder in ("stages", "ablation", "metrics/ablation"):
+        shutil.copytree(root / folder, tmp_path / folder)
+    for name in ("params.yaml", "dvc.lock", "metrics/ablation.json", "reports/ablation.md"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / name, tmp_path / name)
+    before = {name: (tmp_path / name).read_bytes() for name in ("metrics/ablation.json", "reports/ablation.md")}
+    result = subprocess.run([sys.executable, "stages/ablation_report.py"], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "models/reward/manifest.json" in result.stderr and "dvc repro export_reward" in result.stderr
+    assert {name: (tmp_path / name).read_bytes() for name in before} == before
