@@ -395,29 +395,6 @@ ablation:
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_m10_lr3:
-      arm:
-        action_mode: reach
-        ranges:
-          RShoulderPitch: [-0.1, 1.2]
-          RShoulderRoll: [-0.35, -0.00872665]
-      env: {reward_history_pad: 0.5, action_margin: 0.1}
-      policy:
-        hyperparameters: {action_noise_sigma: 0.1, learning_rate: 0.0003}
-        demonstrations:
-          episodes: 40
-          bc_weight: 10.0
-          aim:
-            shoulder_roll: -0.02
-            show_pose: [-0.1, 0.6, -0.3]
-            retry_rolls: [-0.065, -0.00872665]
-          per_representation:
-            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
-            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
-            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
-          sigma: 0.03
-          bc_steps: 6000
-        selection: {every: 2000}
     reach_pad_demos_nobc:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -428,5 +405,4 @@ ablation:
     reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
     reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
     reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-    reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10,
-    reach_pad_demos_aimed_pitch_s03_retry_select_m10_lr3]
+    reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10]

@@ -295,13 +295,6 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_m10_lr3:  # _m10 with SB3's learning rate 3e-4 (not 1e-3): smaller Adam steps jitter the cloned commands less during RL; 6000 cloning steps (not 2000) so the slower clone reaches the same loss
-      arm: *pitch_arm
-      env: {reward_history_pad: 0.5, action_margin: 0.1}
-      policy:
-        hyperparameters: {action_noise_sigma: 0.1, learning_rate: 0.0003}
-        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim, bc_steps: 6000}
-        selection: {every: 2000}
     reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -310,5 +303,4 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10,
-        reach_pad_demos_aimed_pitch_s03_retry_select_m10_lr3]  # the study `dvc repro ablation/dvc.yaml` runs
+        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10]  # the study `dvc repro ablation/dvc.yaml` runs
