@@ -43,18 +43,30 @@ from pepperlift.io import atomic_write_bytes, staged_folder, write_json
 GRID_REMOTE = "grid"
 #: Where the default remote lives when none is named: a local folder (DVC ignores ``.dvc/tmp``).
 LOCAL_REMOTE = Path(".dvc") / "tmp" / "grid-remote"
-#: Runs a command in its own process group and kills that group when its parent (the Ray worker) dies.
+#: Runs a command in its own process group and kills that group when its parent (the shim below) dies.
 _GUARD = """
 import os, signal, subprocess, sys
-child = subprocess.Popen(sys.argv[1:], start_new_session=True)
+child = None
 def stop(signum, frame):
-    os.killpg(child.pid, signal.SIGKILL)
+    if child is not None:
+        os.killpg(child.pid, signal.SIGKILL)
     os._exit(128 + signum)
 signal.signal(signal.SIGTERM, stop)
 signal.signal(signal.SIGHUP, stop)
+child = subprocess.Popen(sys.argv[1:], start_new_session=True)
 if os.getppid() == 1:
     stop(signal.SIGTERM, None)
 code = child.wait()
+sys.exit(128 - code if code < 0 else code)
+"""
+#: The Ray worker's direct child: runs the guard with SIGTERM as its parent-death signal. A worker that
+#: exits SIGKILLs its direct children (Ray's kill_child_processes_on_worker_exit), which the guard, a
+#: process that must act when it is told, would not survive; the shim has nothing to do when it dies,
+#: and a worker killed outright takes it down through its own parent-death signal.
+_SHIM = """
+import ctypes, signal, subprocess, sys
+arm = lambda: ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+code = subprocess.call(sys.argv[1:], preexec_fn=arm)
 sys.exit(128 - code if code < 0 else code)
 """
 
@@ -257,8 +269,9 @@ def _die_with_parent() -> None:
 
 
 def _guarded(command: list[str], cwd: Path, threads: dict | None = None) -> subprocess.CompletedProcess:
-    """``command`` in its own process group, killed with it if this worker dies mid-run."""
-    return subprocess.run([sys.executable, "-c", _GUARD, *command], cwd=cwd, env=dvc_env(threads),
+    """``command`` in its own process group, killed with it if this worker dies or exits mid-run."""
+    return subprocess.run([sys.executable, "-c", _SHIM, sys.executable, "-c", _GUARD, *command], cwd=cwd,
+                          env=dvc_env(threads),
                           stdin=subprocess.DEVNULL, capture_output=True, text=True, preexec_fn=_die_with_parent)
 
 

@@ -218,6 +218,35 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
     assert list((workspaces / "pepperlift-grid").iterdir()) == []  # the killed attempt's workspace swept too
 
 
+def test_a_grid_stopped_with_ctrl_c_leaves_no_stage_command_running(tmp_path):
+    # Ctrl-C of `grid run` shuts its local cluster down: each Ray worker exits and SIGKILLs its direct children
+    # (Ray's kill_child_processes_on_worker_exit), so the guard between the worker and the stage's command
+    # cannot be what kills the command; left alone it trained on as an orphan (a default-profile cell did).
+    import psutil
+
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    root = make_project(tmp_path / "toy", marks=str(marks))
+    driver = subprocess.Popen([sys.executable, "-m", "pepperlift.grid", "run", "--workspaces", str(tmp_path / "ws")],
+                              cwd=root, env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not (marks / "b1").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        stage_pid = int((marks / "b1").read_text().split()[0])  # b1's first attempt sleeps for 120 s
+        driver.send_signal(signal.SIGINT)
+        driver.wait(timeout=120)
+        deadline = time.monotonic() + 30
+        while psutil.pid_exists(stage_pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not psutil.pid_exists(stage_pid) or psutil.Process(stage_pid).status() == psutil.STATUS_ZOMBIE
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+            driver.wait()
+
+
 def test_a_dvc_call_leaves_no_process_behind_in_its_folder(tmp_path):
     # With analytics on (a fresh `dvc init`), DVC sends them from a detached process that opens the
     # repository where it was called and writes `.dvc/tmp/btime` there: in a workspace that is being
