@@ -192,6 +192,14 @@ def test_two_nodes_each_run_cells_in_their_own_workspace_folders(tmp_path):
     assert up_to_date(root)
 
 
+def first_attempt_pid(marks: Path, timeout: float = 300) -> int:
+    """The process id of b1's first attempt (the toy's kill checks make it sleep for 120 s), once it has started."""
+    deadline = time.monotonic() + timeout
+    while not (marks / "b1").exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return int((marks / "b1").read_text().split()[0])
+
+
 def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
     import psutil
 
@@ -203,10 +211,7 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
     runner = threading.Thread(target=lambda: result.update(
         outcome=grid.run(root, workspaces=str(workspaces), log=lambda line: None)))
     runner.start()
-    deadline = time.monotonic() + 300
-    while not (marks / "b1").exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    first_pid = int((marks / "b1").read_text().split()[0])
+    first_pid = first_attempt_pid(marks)
     worker = next(p for p in psutil.Process(first_pid).parents() if "ray::run_stage" in " ".join(p.cmdline()))
     os.kill(worker.pid, signal.SIGKILL)
     runner.join(timeout=600)
@@ -231,10 +236,7 @@ def test_a_grid_stopped_with_ctrl_c_leaves_no_stage_command_running(tmp_path):
                               cwd=root, env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        deadline = time.monotonic() + 300
-        while not (marks / "b1").exists() and time.monotonic() < deadline:
-            time.sleep(0.2)
-        stage_pid = int((marks / "b1").read_text().split()[0])  # b1's first attempt sleeps for 120 s
+        stage_pid = first_attempt_pid(marks)
         driver.send_signal(signal.SIGINT)
         driver.wait(timeout=120)
         deadline = time.monotonic() + 30
