@@ -114,7 +114,8 @@ class Stage:
 @dataclass(frozen=True)
 class Remote:
     name: str
-    url: str | None = None          # set: workspaces add it (the default local remote); unset: in the config
+    url: str | None = None          # set: the default local remote (the driver's .dvc/config.local, which
+                                    # the snapshot carries to the workspaces); unset: in the tracked config
 
 
 @dataclass
@@ -335,8 +336,6 @@ def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | No
                         ["git", "-c", "user.name=grid", "-c", "user.email=grid@localhost", "commit", "-q",
                          "--no-verify", "-m", f"grid workspace for {stage.name}"]):
             subprocess.run(command, cwd=workspace, check=True, capture_output=True)
-        if remote.url is not None:
-            dvc(workspace, "remote", "add", "--local", "--force", remote.name, remote.url)
         seconds["workspace"] = time.perf_counter() - started
         mark = time.perf_counter()
         if stage.upstream:

@@ -74,6 +74,21 @@ def repo(tmp_path_factory):
     return {"root": root, "first": first}
 
 
+@pytest.fixture
+def own_repo(tmp_path_factory, tmp_path):
+    """A copy of the session's reproduced smoke pipeline for one check alone: it may edit params, damage files
+    or re-run stages, and nothing needs putting back (the copy is deleted afterwards). Cheaper than restoring
+    a shared copy: ≈ 1 s to copy, where checking the restored outputs out and asserting them up to date took
+    two `dvc` passes over the pipeline (10-20 s beside the other worker)."""
+    import shutil
+
+    from pipeline_helpers import reproduced_smoke_copy
+
+    root, _ = reproduced_smoke_copy(tmp_path_factory, tmp_path / "repo")
+    yield root
+    shutil.rmtree(root, ignore_errors=True)
+
+
 def profile_params(name: str) -> Params:
     import yaml
 

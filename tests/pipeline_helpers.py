@@ -1,5 +1,5 @@
 """Helpers of the smoke pipeline checks (tests/test_pipeline.py, tests/test_pipeline_faults.py): DVC and
-stage commands in a reproduced copy, what they ran, and edits that are put back."""
+stage commands in a reproduced copy, what they ran, and params edits."""
 
 from __future__ import annotations
 
@@ -10,8 +10,6 @@ import re
 import shutil
 import subprocess
 import sys
-import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
@@ -91,44 +89,12 @@ def up_to_date(root: Path) -> bool:
     return "up to date" in dvc(root, "status", "dvc.yaml").stdout
 
 
-KEPT = ("params.yaml", "dvc.lock", "metrics", "reports")  # what a check may change besides DVC's cached outputs
-
-
-@contextmanager
-def restored(root: Path):
-    """Whatever the block changes (params, the lock, outputs), the reproduced state is put back afterwards
-    without running anything: the files DVC does not cache are copied back, the cached ones checked out
-    of DVC's cache by the original lock; then the pipeline is asserted up to date."""
-    backup = root.parent / f"backup-{time.monotonic_ns()}"
-    backup.mkdir()
-    for name in KEPT:
-        (shutil.copytree if (root / name).is_dir() else shutil.copy2)(root / name, backup / name)
-    try:
-        yield
-    finally:
-        for name in KEPT:
-            if (root / name).is_dir():
-                shutil.rmtree(root / name)
-            (shutil.copytree if (backup / name).is_dir() else shutil.copy2)(backup / name, root / name)
-        shutil.rmtree(backup)
-        dvc(root, "checkout", "--force", "dvc.yaml")
-    assert up_to_date(root)
-
-
-@contextmanager
-def edited(root: Path, changes: dict):
-    """params.yaml with ``changes`` (dotted path -> value) inside the block; afterwards all is as before."""
-    with restored(root):
-        for path, value in changes.items():
-            edit_params(root, path, value)
-        yield
-
-
 def reproduced_smoke_copy(tmp_path_factory, root: Path) -> tuple[Path, str]:
     """``smoke_copy`` at ``root`` with the smoke pipeline reproduced (its outputs, lock and DVC cache), and
     the output of the `dvc repro` that built it. One `dvc repro` serves the whole test session: the first
-    module to ask runs it in a folder shared by all pytest-xdist workers, under a file lock; every module
-    (that one too) then works on its own copy, so no check sees another's edits."""
+    fixture to ask runs it in a folder shared by all pytest-xdist workers, under a file lock; each module's
+    read-only checks (``repo``) and each check that changes something (``own_repo``) then work on their own
+    copy, so no check sees another's edits."""
     from filelock import FileLock
 
     base = tmp_path_factory.getbasetemp()

@@ -143,8 +143,9 @@ def free_port() -> int:
 
 def ray_node(temp: Path, log: Path, workspaces: Path, *args: str) -> subprocess.Popen:
     """One Ray node, as a user starts it: ``ray start --block`` with its own temp dir (short: Ray's socket
-    paths must fit in 107 bytes), workspace folder and one CPU; stopped by terminating the process."""
-    env = {**ENV, "PEPPERLIFT_GRID_WORKSPACES": str(workspaces)}
+    paths must fit in 107 bytes), workspace folder and one CPU; stopped by terminating its process group.
+    With no drain on SIGTERM: the group's GCS goes down with it, and Ray would wait 30 s for it to answer."""
+    env = {**ENV, "PEPPERLIFT_GRID_WORKSPACES": str(workspaces), "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0"}
     command = [str(BIN / "ray"), "start", "--block", "--num-cpus", "1", "--node-ip-address", "127.0.0.1",
                "--temp-dir", str(temp), *args]
     with log.open("w") as output:

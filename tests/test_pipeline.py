@@ -1,11 +1,10 @@
 """The CI reproducibility checks: the smoke pipeline through DVC in a temporary copy of the repository.
 
-One smoke `dvc repro` is shared by every check, here and in tests/test_pipeline_faults.py (the ``repo``
-fixture: a copy of the session's one reproduced smoke pipeline, ``pipeline_helpers.reproduced_smoke_copy``). Each
-check starts from that reproduced state and puts it back when it is done (params restored, outputs checked
-out or restored from DVC's run cache, asserted up to date), so the checks can run in any order or alone:
-full repro, no-op repro, metrics, outputs, targeted re-runs after param changes, bad input, and a rebuild
-from scratch (which works on its own copy). The faults (interrupts, partial writes, damaged files) are in
+One smoke `dvc repro` is shared by every check, here and in tests/test_pipeline_faults.py
+(``pipeline_helpers.reproduced_smoke_copy``). The checks that only read work on this module's copy of it (the
+``repo`` fixture); each check that edits params or re-runs stages gets a copy of its own (``own_repo``), so
+the checks can run in any order or alone: full repro, no-op repro, metrics, outputs, targeted re-runs after
+param changes, bad input, and a rebuild from scratch. The faults (interrupts, partial writes, damaged files) are in
 tests/test_pipeline_faults.py, so that the two halves run on two pytest-xdist workers. Each check's time is
 printed by pytest's ``--durations`` (the README test command passes it).
 """
@@ -23,7 +22,7 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline_helpers import (CELL_ARGS, dvc, edit_params, edited, files, ran, run, run_cache_entries, snapshot,
+from pipeline_helpers import (CELL_ARGS, dvc, edit_params, files, ran, run, run_cache_entries, snapshot,
                               stage_names, tree_hashes, up_to_date)
 
 
@@ -122,36 +121,37 @@ def test_every_trained_policy_loads_and_acts(repo):
             env.close()
 
 
-def test_an_evaluation_param_reruns_only_those_evaluations_and_the_report(repo):
+def test_an_evaluation_param_reruns_only_those_evaluations_and_the_report(own_repo):
     """A representation's own test-episode count re-runs its evaluation cells and the report, nothing else."""
-    root = repo["root"]
-    with edited(root, {"evaluation.min_episodes.pca50": 2}):
-        reran = ran(dvc(root, "repro"))
+    root = own_repo
+    edit_params(root, "evaluation.min_episodes.pca50", 2)
+    reran = ran(dvc(root, "repro"))
     expected = {s for s in stage_names(root) if s.startswith("evaluate_policy@") and "-pca50-" in s} | {"report"}
     assert reran == expected and len(expected) == 3
 
 
-def test_a_pca_param_reruns_the_representations_and_leaves_only_the_pca_cells_stale(repo):
+def test_a_pca_param_reruns_the_representations_and_leaves_only_the_pca_cells_stale(own_repo):
     """Every representation stage reads ``representations``; only pca50's folder comes out different, so DVC
     then holds exactly the pca50 cells stale, on that folder alone. (Their re-run, what `dvc repro` does with
     a stale cell, is the evaluation-param check's; training them here would add a minute, not a check.)"""
-    root = repo["root"]
+    root = own_repo
     names = stage_names(root)
     prepare = sorted(s for s in names if s.startswith("prepare_representation@"))
-    with edited(root, {"representations.pca.width": 80, "representations.pca.height": 60}):
-        assert ran(dvc(root, "repro", "--single-item", *prepare)) == set(prepare)
-        stale = json.loads(dvc(root, "status", "--json", "dvc.yaml").stdout)
+    edit_params(root, "representations.pca.width", 80)
+    edit_params(root, "representations.pca.height", 60)
+    assert ran(dvc(root, "repro", "--single-item", *prepare)) == set(prepare)
+    stale = json.loads(dvc(root, "status", "--json", "dvc.yaml").stdout)
     cells = {s for s in names if s.startswith(("train_policy@", "evaluate_policy@")) and "-pca50-" in s}
     assert set(stale) == cells and len(cells) == 4, stale
     assert all(changes == [{"changed deps": {"models/representations/pca50": "modified"}}]
                for changes in stale.values()), stale
 
 
-def test_a_reward_export_param_reruns_only_the_export(repo):
-    root = repo["root"]
-    with edited(root, {"reward.latency_repeats": 7}):
-        assert ran(dvc(root, "repro")) == {"export_reward"}  # the re-export is byte-identical
-        assert up_to_date(root)
+def test_a_reward_export_param_reruns_only_the_export(own_repo):
+    root = own_repo
+    edit_params(root, "reward.latency_repeats", 7)
+    assert ran(dvc(root, "repro")) == {"export_reward"}  # the re-export is byte-identical
+    assert up_to_date(root)
 
 
 BAD_PARAMS = [
@@ -195,19 +195,18 @@ def test_a_revalidation_of_a_setting_it_does_not_name_fails_before_any_side_effe
     assert snapshot(root) == before
 
 
-def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(repo):
-    root = repo["root"]
-    original, lock = (root / "params.yaml").read_text(), (root / "dvc.lock").read_bytes()
+def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(own_repo):
+    root = own_repo
+    lock = (root / "dvc.lock").read_bytes()
     runs, before = run_cache_entries(root), files(root)
-    with edited(root, {"policy.n_envs": "two"}):
-        result = dvc(root, "repro", check=False)
-        # Checked before anything is restored: DVC itself cleared the failing stages' outputs (they are in
-        # its cache), but the stage wrote nothing new and changed no file, the lock or the run cache.
-        after = files(root)
-        assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
-        assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
-        assert set(after) <= set(before) and all(before[name] == digest for name, digest in after.items())
-    assert (root / "params.yaml").read_text() == original
+    edit_params(root, "policy.n_envs", "two")
+    result = dvc(root, "repro", check=False)
+    # DVC itself cleared the failing stages' outputs (they are in its cache), but the stage wrote nothing
+    # new and changed no file, the lock or the run cache.
+    after = files(root)
+    assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
+    assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
+    assert set(after) <= set(before) and all(before[name] == digest for name, digest in after.items())
 
 
 def test_rebuild_from_scratch_restores_identical_images(repo, tmp_path):

@@ -1,7 +1,7 @@
 """The smoke pipeline under faults, through DVC in a temporary copy of the repository: a training
 interrupted (SIGINT, SIGTERM) or failing after partial outputs leaves nothing and re-runs; a damaged policy,
-reward model or image is a clear error that writes nothing. On its own copy of the session's reproduced smoke
-pipeline (see tests/test_pipeline.py), each check putting back what it changes.
+reward model or image is a clear error that writes nothing. Each check on a copy of its own of the session's
+reproduced smoke pipeline (``own_repo``; see tests/test_pipeline.py).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import yaml
 
 from conftest import default_signals
 from pepperlift.grid import status
-from pipeline_helpers import (CELL, CELL_ARGS, ENV, dvc, files, ran, ran_or_restored, restored, run,
+from pipeline_helpers import (CELL, CELL_ARGS, ENV, dvc, files, ran, ran_or_restored, run,
                               up_to_date)
 
 
@@ -66,61 +66,59 @@ STAGE = f"train_policy@{CELL[:-3]}-0"
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_interrupted_training_leaves_nothing_and_reruns(repo, signum):
+def test_interrupted_training_leaves_nothing_and_reruns(own_repo, signum):
     """Either signal leaves the same files (all but the cell's outputs, byte for byte), so the re-run from
     there is checked once, after SIGINT; after SIGTERM DVC is asked that it would re-run the cell."""
-    root = repo["root"]
+    root = own_repo
     episodes = (root / "models" / "policies" / CELL / "episodes.csv").read_text()
     before = files(root)
-    with restored(root):  # the retrained policy.zip differs in its zip timestamps: the built state is put back
-        process = subprocess.Popen([sys.executable, "stages/train_policy.py", *CELL_ARGS], cwd=root, env=ENV,
-                                   stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                   start_new_session=True, preexec_fn=default_signals)
-        deadline = time.time() + 180
-        while len(_env_workers(process.pid)) < 2 and time.time() < deadline:
-            time.sleep(0.2)
-        time.sleep(2)  # the subprocess envs are up: training is under way
-        assert process.poll() is None, "training ended before it could be interrupted"
-        os.killpg(process.pid, signum) if signum == signal.SIGINT else os.kill(process.pid, signum)
-        output = process.communicate(timeout=120)[0].decode()
-        assert process.returncode != 0, output[-2000:]
-        assert not any(path.exists() for path in _cell_outputs(root)), output[-2000:]
-        assert not list((root / "reports" / "policies").glob(".*")) and not list((root / "models" / "policies").glob(".*"))
-        assert files(root) == _without_cell(root, before), output[-2000:]
-        time.sleep(1)
-        assert _env_workers(process.pid) == []
-        if signum != signal.SIGINT:
-            assert _would_rerun_the_cell(root)
-            return
-        leftover = root / "reports" / "policies" / f".{CELL}.killed"  # what a SIGKILLed run leaves behind
-        leftover.mkdir()
-        (leftover / "metrics.json").write_text("{}")
-        # Its metrics are not cached (`cache: false`), so DVC keeps no run-cache entry to restore: it retrains,
-        # and the same seed on the same machine gives the same episodes (2 envs).
-        assert ran(dvc(root, "repro", "--single-item", STAGE)) == {STAGE}
-        assert all(path.exists() for path in _cell_outputs(root))
-        assert (root / "models" / "policies" / CELL / "episodes.csv").read_text() == episodes
-        assert not leftover.exists()
+    process = subprocess.Popen([sys.executable, "stages/train_policy.py", *CELL_ARGS], cwd=root, env=ENV,
+                               stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               start_new_session=True, preexec_fn=default_signals)
+    deadline = time.time() + 180
+    while len(_env_workers(process.pid)) < 2 and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(2)  # the subprocess envs are up: training is under way
+    assert process.poll() is None, "training ended before it could be interrupted"
+    os.killpg(process.pid, signum) if signum == signal.SIGINT else os.kill(process.pid, signum)
+    output = process.communicate(timeout=120)[0].decode()
+    assert process.returncode != 0, output[-2000:]
+    assert not any(path.exists() for path in _cell_outputs(root)), output[-2000:]
+    assert not list((root / "reports" / "policies").glob(".*")) and not list((root / "models" / "policies").glob(".*"))
+    assert files(root) == _without_cell(root, before), output[-2000:]
+    time.sleep(1)
+    assert _env_workers(process.pid) == []
+    if signum != signal.SIGINT:
+        assert _would_rerun_the_cell(root)
+        return
+    leftover = root / "reports" / "policies" / f".{CELL}.killed"  # what a SIGKILLed run leaves behind
+    leftover.mkdir()
+    (leftover / "metrics.json").write_text("{}")
+    # Its metrics are not cached (`cache: false`), so DVC keeps no run-cache entry to restore: it retrains,
+    # and the same seed on the same machine gives the same episodes (2 envs).
+    assert ran(dvc(root, "repro", "--single-item", STAGE)) == {STAGE}
+    assert all(path.exists() for path in _cell_outputs(root))
+    assert (root / "models" / "policies" / CELL / "episodes.csv").read_text() == episodes
+    assert not leftover.exists()
 
 
-def test_failure_after_partial_outputs_leaves_nothing(repo):
+def test_failure_after_partial_outputs_leaves_nothing(own_repo):
     """The stage's last write fails: no output of the cell is left, nothing else changed, and DVC would re-run
     it (a re-run from that state is the interrupt check's)."""
-    root = repo["root"]
+    root = own_repo
     metrics = root / "metrics" / "policies" / f"{CELL}.json"
     before = files(root)
-    with restored(root):
-        metrics.unlink()
-        metrics.mkdir()  # the last write of the stage (its metrics) will fail
-        try:
-            result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=600)
-            assert result.returncode != 0
-            assert not (root / "models" / "policies" / CELL).exists()
-            assert not (root / "reports" / "policies" / CELL).exists()
-        finally:
-            metrics.rmdir()
-        assert files(root) == _without_cell(root, before)
-        assert _would_rerun_the_cell(root)
+    metrics.unlink()
+    metrics.mkdir()  # the last write of the stage (its metrics) will fail
+    try:
+        result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=600)
+        assert result.returncode != 0
+        assert not (root / "models" / "policies" / CELL).exists()
+        assert not (root / "reports" / "policies" / CELL).exists()
+    finally:
+        metrics.rmdir()
+    assert files(root) == _without_cell(root, before)
+    assert _would_rerun_the_cell(root)
 
 
 def _damage(path: Path) -> None:
@@ -128,8 +126,8 @@ def _damage(path: Path) -> None:
     path.write_bytes(data[: len(data) // 2])
 
 
-def test_truncated_policy_zip_is_a_clear_error_without_metrics(repo):
-    root = repo["root"]
+def test_truncated_policy_zip_is_a_clear_error_without_metrics(own_repo):
+    root = own_repo
     _damage(root / "models" / "policies" / CELL / "policy.zip")
     (root / "metrics" / "eval" / f"{CELL}.json").unlink()
     result = run(root, sys.executable, "stages/evaluate_policy.py", *CELL_ARGS, check=False, timeout=300)
@@ -141,28 +139,26 @@ def test_truncated_policy_zip_is_a_clear_error_without_metrics(repo):
 
 
 @pytest.mark.parametrize("damage", ["truncate", "random"])
-def test_damaged_reward_model_is_a_clear_error_without_outputs(repo, damage):
-    root = repo["root"]
+def test_damaged_reward_model_is_a_clear_error_without_outputs(own_repo, damage):
+    root = own_repo
     path = root / "models" / "reward" / "reward.onnx"
-    with restored(root):  # (that `dvc repro` then re-runs a cell with no outputs: the interrupt checks)
-        if damage == "truncate":
-            _damage(path)
-        else:
-            path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
-        result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
-        assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
-        assert not any(path.exists() for path in _cell_outputs(root))
+    if damage == "truncate":
+        _damage(path)
+    else:
+        path.write_bytes(np.random.default_rng(0).bytes(path.stat().st_size))
+    result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
+    assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
+    assert not any(path.exists() for path in _cell_outputs(root))
 
 
-def test_truncated_image_is_a_clear_error_listing_the_file(repo):
-    root = repo["root"]
+def test_truncated_image_is_a_clear_error_listing_the_file(own_repo):
+    root = own_repo
     params = yaml.safe_load((root / "params.yaml").read_text())
     image = sorted((root / "data" / "capture" / "session_00" / "success").glob("*.png"))[0]
-    with restored(root):
-        _damage(image)
-        before = files(root)
-        epochs, batch = params["classifier"]["epochs"][0], params["classifier"]["batch_sizes"][0]
-        result = run(root, sys.executable, "stages/train_classifier.py", "--epochs", str(epochs), "--batch-size",
-                     str(batch), check=False, timeout=300)
-        assert result.returncode == 2 and image.name in result.stderr and "Traceback" not in result.stderr
-        assert files(root) == before  # no model, curve, metrics or staging folder written, none removed
+    _damage(image)
+    before = files(root)
+    epochs, batch = params["classifier"]["epochs"][0], params["classifier"]["batch_sizes"][0]
+    result = run(root, sys.executable, "stages/train_classifier.py", "--epochs", str(epochs), "--batch-size",
+                 str(batch), check=False, timeout=300)
+    assert result.returncode == 2 and image.name in result.stderr and "Traceback" not in result.stderr
+    assert files(root) == before  # no model, curve, metrics or staging folder written, none removed
