@@ -13,7 +13,9 @@ How one stale stage runs (:func:`run_stage`, a Ray task, retried by Ray if its w
 The driver writes those small outputs, puts the entry into the lock file, ``dvc pull``s the cached
 outputs and lets ``dvc commit`` write the stage's entry itself; afterwards ``dvc status`` is clean and
 ``dvc repro`` runs nothing. Which stages run is DVC's answer (``dvc status``), asked again for a stage
-whose upstream ran, as ``dvc repro`` does (identical upstream outputs leave a stage up to date).
+whose upstream ran, as ``dvc repro`` does (identical upstream outputs leave a stage up to date). Ready
+stages are submitted while the cluster has CPUs for them, deepest in the graph first, so a cell's evaluation
+starts on the next free CPU rather than behind every training (:func:`next_to_submit`).
 Nothing but the DVC remote is shared between the driver and the nodes.
 """
 
@@ -418,6 +420,37 @@ def integrate(root: Path, stage: Stage, result: dict, remote: Remote) -> None:
                         f"workspace's {_outs_hashes(result['lock'])}")
 
 
+def depths(stages: dict[str, Stage]) -> dict[str, int]:
+    """Each stage's depth in the graph: 0 without upstream stages, else one more than its deepest upstream
+    (``stages`` upstream first, as :func:`pipeline` lists them)."""
+    depth: dict[str, int] = {}
+    for name, stage in stages.items():
+        depth[name] = 1 + max((depth[up] for up in stage.upstream), default=-1)
+    return depth
+
+
+def next_to_submit(ready: dict[str, dict], depth: dict[str, int], in_flight: float, capacity: float) -> list[str]:
+    """Which of the ``ready`` stages (name -> Ray options) to submit now: deepest first (a cell's evaluation
+    before a training that has not started; ties by name), while the CPUs asked for by the tasks in
+    flight stay under the cluster's ``capacity``. Ray starts queued tasks in the order they came, so a stage
+    submitted early would wait behind every one before it; held back here, the next free CPU goes to the
+    deepest stage ready then. The last one submitted may go over ``capacity`` (it starts next, and an
+    autoscaler sees the demand); with nothing in flight one is submitted whatever ``capacity`` says."""
+    chosen = []
+    for name in sorted(ready, key=lambda n: (-depth[n], n)):
+        if in_flight > 0 and in_flight >= capacity:
+            break
+        chosen.append(name)
+        in_flight += ready[name].get("num_cpus", 1)
+    return chosen
+
+
+@dataclass(frozen=True)
+class _Running:
+    name: str
+    options: dict
+
+
 def run(root: Path, address: str | None = None, remote: str | None = None, dvcfile: str = "dvc.yaml",
         resources: Callable[[Stage], dict] | None = None, workspaces: str | None = None, max_retries: int = 2,
         log: Callable[[str], None] = print) -> Outcome:
@@ -445,14 +478,17 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
             ray.shutdown()
         return outcome
     task = ray.remote(run_stage)
+    depth = depths(stages)
     running: dict = {}
+    ready: dict[str, dict] = {}     # stages to run, not submitted yet -> their Ray options
     pushed: set[str] = set()
     archive = None
     try:
         ensure_remote(root, chosen)
         while True:
+            submitted = {entry.name for entry in running.values()}
             for stage in stages.values():
-                if stage.name in outcome.state or stage.name in running.values():
+                if stage.name in outcome.state or stage.name in submitted or stage.name in ready:
                     continue
                 decision = _decide(root, stage, outcome.state, stale)
                 if decision is None:
@@ -462,21 +498,24 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
                     if decision == "blocked":
                         log(f"grid: {stage.name} blocked (an upstream stage failed)")
                     continue
+                ready[stage.name] = resources(stage) if resources else {"num_cpus": 1}
+            in_flight = sum(entry.options.get("num_cpus", 1) for entry in running.values())
+            for name in next_to_submit(ready, depth, in_flight, ray.cluster_resources().get("CPU", 0.0)):
+                stage, options = stages[name], ready.pop(name)
                 for up in stage.upstream:  # outputs made before this run: into the remote once
                     if outcome.state[up] == "up to date" and stages[up].cached_outs and up not in pushed:
                         dvc(root, "push", "--remote", chosen.name, up)
                         pushed.add(up)
                 archive = archive or ray.put(snapshot(root))
-                ref = task.options(max_retries=max_retries, retry_exceptions=[StageKilled],
-                                   **(resources(stage) if resources else {"num_cpus": 1})).remote(
-                    archive, stage, chosen, workspaces, {name: os.environ.get(name) for name in THREAD_VARS})
-                running[ref] = stage.name
-                log(f"grid: {stage.name} submitted")
+                ref = task.options(max_retries=max_retries, retry_exceptions=[StageKilled], **options).remote(
+                    archive, stage, chosen, workspaces, {var: os.environ.get(var) for var in THREAD_VARS})
+                running[ref] = _Running(name, options)
+                log(f"grid: {name} submitted")
             if not running:
                 break
             done, _ = ray.wait(list(running), num_returns=1)
             for ref in done:
-                name = running.pop(ref)
+                name = running.pop(ref).name
                 try:
                     result = ray.get(ref)
                 except ray.exceptions.RayError as error:  # the command failed, or retries ran out

@@ -76,9 +76,27 @@ def sh(root: Path, *args: str) -> subprocess.CompletedProcess:
     return result
 
 
-def make_project(root: Path, **params) -> Path:
+T = "import sys; open(f'model{sys.argv[1]}.txt', 'w').write(sys.argv[1] * 3)\n"
+E = "open('score1.txt', 'w').write(str(len(open('model1.txt').read())))\n"
+#: Two cells' trainings and the first one's evaluation: the least that shows the order of the ready stages.
+CELLS_YAML = """stages:
+  train:
+    foreach: [1, 2]
+    do:
+      cmd: python train.py ${item}
+      deps: [train.py]
+      outs: ["model${item}.txt"]
+  evaluate:
+    cmd: python evaluate.py
+    deps: [model1.txt, evaluate.py]
+    outs: [score1.txt]
+"""
+
+
+def make_project(root: Path, pipeline: str = DVC_YAML, **params) -> Path:
     root.mkdir(parents=True)
-    for name, text in {"a.py": A, "b.py": B, "c.py": C, "d.py": D, "dvc.yaml": DVC_YAML}.items():
+    for name, text in {"a.py": A, "b.py": B, "c.py": C, "d.py": D, "train.py": T, "evaluate.py": E,
+                       "dvc.yaml": pipeline}.items():
         (root / name).write_text(text)
     (root / "params.yaml").write_text(yaml.safe_dump({"n": 3, "fail": [], "sleep": 0, "marks": "", **params}))
     sh(root, "git", "init", "-q")
@@ -133,6 +151,41 @@ def test_grid_run_records_what_a_sequential_repro_records(tmp_path):
     assert again.state == {"a": "up to date", "b@1": "ran", "b@2": "ran", "c": "up to date", "d": "up to date"}
     assert lock(distributed)["stages"]["b@1"]["params"]["params.yaml"]["sleep"] == 0.1
     assert up_to_date(distributed)
+
+
+def test_ready_stages_go_deepest_first_while_the_cluster_has_cpus_for_them():
+    graph = {"a": (), "b@1": ("a",), "b@2": ("a",), "c": ("a",), "e@1": ("b@1",), "e@2": ("b@2",),
+             "d": ("e@1", "e@2", "c")}
+    depth = grid.depths({name: grid.Stage(name, "dvc.yaml", name, ups, (), ()) for name, ups in graph.items()})
+    assert depth == {"a": 0, "b@1": 1, "b@2": 1, "c": 1, "e@1": 2, "e@2": 2, "d": 3}
+    one = {"num_cpus": 1}
+    # b@1 done, e@1 ready: it goes before b@2 and c, which were ready before it; ties by name.
+    assert grid.next_to_submit({"b@2": one, "c": one, "e@1": one}, depth, 0, 1) == ["e@1"]
+    assert grid.next_to_submit({"c": one, "b@2": one, "e@1": one}, depth, 0, 2) == ["e@1", "b@2"]
+    assert grid.next_to_submit({"c": one, "b@2": one}, depth, 1, 1) == []           # the one CPU is taken
+    assert grid.next_to_submit({"c": one, "b@2": one}, depth, 0, 16) == ["b@2", "c"]
+    # The last one may ask for more than is free (it starts next); with nothing in flight one always goes.
+    assert grid.next_to_submit({"b@2": {"num_cpus": 2}, "c": one}, depth, 1, 2) == ["b@2"]
+    assert grid.next_to_submit({"b@2": {"num_cpus": 4}}, depth, 0, 0) == ["b@2"]
+    assert grid.next_to_submit({}, depth, 0, 2) == []
+
+
+def test_on_one_cpu_a_cells_next_stage_runs_before_the_cells_still_waiting(tmp_path):
+    # Ray starts queued tasks in the order they came: with both trainings submitted at the start, the first
+    # cell's evaluation waited behind the second training (in the default profile, every evaluation behind
+    # every training).
+    import ray
+
+    root = make_project(tmp_path / "toy", pipeline=CELLS_YAML)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    lines: list[str] = []
+    outcome = grid.run(root, log=lines.append)
+    assert outcome.ok and set(outcome.state.values()) == {"ran"}, outcome.errors
+    events = [(line.split()[1], "submitted" if line.endswith(" submitted") else "ran")
+              for line in lines if line.endswith(" submitted") or " ran on node " in line]
+    assert events == [(name, event) for name in ("train@1", "evaluate", "train@2") for event in ("submitted", "ran")]
+    assert (root / "score1.txt").read_text() == "3" and (root / "model2.txt").read_text() == "222"
+    assert up_to_date(root)
 
 
 def free_port() -> int:
