@@ -93,10 +93,13 @@ CELLS_YAML = """stages:
 """
 
 
-def make_project(root: Path, pipeline: str = DVC_YAML, **params) -> Path:
+TOY = {"a.py": A, "b.py": B, "c.py": C, "d.py": D, "dvc.yaml": DVC_YAML}
+CELLS = {"train.py": T, "evaluate.py": E, "dvc.yaml": CELLS_YAML}
+
+
+def make_project(root: Path, files: dict[str, str] = TOY, **params) -> Path:
     root.mkdir(parents=True)
-    for name, text in {"a.py": A, "b.py": B, "c.py": C, "d.py": D, "train.py": T, "evaluate.py": E,
-                       "dvc.yaml": pipeline}.items():
+    for name, text in files.items():
         (root / name).write_text(text)
     (root / "params.yaml").write_text(yaml.safe_dump({"n": 3, "fail": [], "sleep": 0, "marks": "", **params}))
     sh(root, "git", "init", "-q")
@@ -176,7 +179,7 @@ def test_on_one_cpu_a_cells_next_stage_runs_before_the_cells_still_waiting(tmp_p
     # every training).
     import ray
 
-    root = make_project(tmp_path / "toy", pipeline=CELLS_YAML)
+    root = make_project(tmp_path / "toy", files=CELLS)
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, configure_logging=False)
     lines: list[str] = []
     outcome = grid.run(root, log=lines.append)
