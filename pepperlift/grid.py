@@ -97,6 +97,15 @@ class StageKilled(StageFailed):
     """The stage's command was killed by a signal (e.g. the OOM killer): Ray retries the task."""
 
 
+class GridInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped the grid: ``outcome`` holds the stages recorded so far and, as ``interrupted``, those it
+    cut short (running, or being recorded); `grid run` again runs whatever DVC still finds stale."""
+
+    def __init__(self, outcome: Outcome) -> None:
+        super().__init__("grid run stopped")
+        self.outcome = outcome
+
+
 @dataclass(frozen=True)
 class Stage:
     """One stage as the grid schedules it."""
@@ -122,7 +131,8 @@ class Remote:
 
 @dataclass
 class Outcome:
-    """What happened to each stage: ``ran``, ``up to date``, ``failed`` or ``blocked`` (an upstream failed)."""
+    """What happened to each stage: ``ran``, ``up to date``, ``failed``, ``blocked`` (an upstream failed) or
+    ``interrupted`` (running when Ctrl-C stopped the grid)."""
 
     state: dict[str, str] = field(default_factory=dict)
     errors: dict[str, str] = field(default_factory=dict)
@@ -130,7 +140,7 @@ class Outcome:
 
     @property
     def ok(self) -> bool:
-        return not any(s in ("failed", "blocked") for s in self.state.values())
+        return not any(s in ("failed", "blocked", "interrupted") for s in self.state.values())
 
 
 #: Thread-pool sizes that change floating-point results (BLAS, OpenMP): a task runs its stage with the
@@ -483,6 +493,7 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
     ready: dict[str, dict] = {}     # stages to run, not submitted yet -> their Ray options
     pushed: set[str] = set()
     archive = None
+    collecting = None               # a finished stage whose result is being fetched and recorded
     try:
         ensure_remote(root, chosen)
         while True:
@@ -515,7 +526,7 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
                 break
             done, _ = ray.wait(list(running), num_returns=1)
             for ref in done:
-                name = running.pop(ref).name
+                name = collecting = running.pop(ref).name
                 try:
                     result = ray.get(ref)
                 except ray.exceptions.RayError as error:  # the command failed, or retries ran out
@@ -532,10 +543,14 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
                     continue
                 archive = None  # the lock changed: the next workspaces get the new one
                 result["seconds"]["integrate"] = time.perf_counter() - mark
-                outcome.state[name] = "ran"
+                outcome.state[name], collecting = "ran", None
                 outcome.runs[name] = {k: v for k, v in result.items() if k not in ("files", "lock")}
                 log(f"grid: {name} ran on node {str(result['node'])[:8]} in {result['seconds']['repro']:.1f} s "
                     f"(task {result['seconds']['task']:.1f} s)")
+    except KeyboardInterrupt:
+        for name in [entry.name for entry in running.values()] + ([collecting] if collecting else []):
+            outcome.state.setdefault(name, "interrupted")
+        raise GridInterrupted(outcome) from None
     finally:
         if started_here:
             ray.shutdown()
@@ -630,10 +645,16 @@ def main(argv: list[str] | None = None) -> int:
                 shape["options"] = policy_resources(params, [n["Resources"] for n in ray.nodes() if n["Alive"]])
             return shape["options"](stage)
 
-        outcome = run(root, args.address, args.remote, args.dvcfile, resources, args.workspaces)
+        try:
+            outcome = run(root, args.address, args.remote, args.dvcfile, resources, args.workspaces)
+        except GridInterrupted as stop:
+            outcome = stop.outcome
     except GridError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    interrupted = "interrupted" in outcome.state.values()
+    if interrupted:
+        print("grid: stopped by Ctrl-C; what ran is recorded, `grid run` again runs the rest", file=sys.stderr)
     counts = {state: sum(s == state for s in outcome.state.values()) for state in sorted(set(outcome.state.values()))}
     print("grid: " + ", ".join(f"{n} {state}" for state, n in counts.items()))
     for name, error in outcome.errors.items():
@@ -641,7 +662,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"grid: failed: {name}:\n{tail}", file=sys.stderr)
     if args.record is not None:
         write_json(args.record, asdict(outcome))
-    return 0 if outcome.ok else 1
+    return 130 if interrupted else 0 if outcome.ok else 1
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ two nodes, a killed worker retried, a failing stage stopping only its dependents
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -289,17 +290,25 @@ def test_a_grid_stopped_with_ctrl_c_leaves_no_stage_command_running(tmp_path):
     marks = tmp_path / "marks"
     marks.mkdir()
     root = make_project(tmp_path / "toy", marks=str(marks))
-    driver = subprocess.Popen([sys.executable, "-m", "pepperlift.grid", "run", "--workspaces", str(tmp_path / "ws")],
+    record = tmp_path / "record.json"
+    driver = subprocess.Popen([sys.executable, "-m", "pepperlift.grid", "run", "--workspaces", str(tmp_path / "ws"),
+                               "--record", str(record)],
                               cwd=root, env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         stage_pid = first_attempt_pid(marks)
         driver.send_signal(signal.SIGINT)
-        driver.wait(timeout=120)
+        assert driver.wait(timeout=120) == 130
         deadline = time.monotonic() + 30
         while psutil.pid_exists(stage_pid) and time.monotonic() < deadline:
             time.sleep(0.2)
         assert not psutil.pid_exists(stage_pid) or psutil.Process(stage_pid).status() == psutil.STATUS_ZOMBIE
+        # The record of a stopped run says what ran and what the stop cut short; nothing of the latter is locked.
+        state = json.loads(record.read_text())["state"]
+        assert state["a"] == "ran" and state["b@1"] == "interrupted" and "d" not in state
+        assert set(state.values()) <= {"ran", "interrupted"}
+        assert "b@1" not in lock(root)["stages"]
+        assert all(name in lock(root)["stages"] for name, s in state.items() if s == "ran")
     finally:
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
