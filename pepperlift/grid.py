@@ -132,7 +132,7 @@ class Remote:
 @dataclass
 class Outcome:
     """What happened to each stage: ``ran``, ``up to date``, ``failed``, ``blocked`` (an upstream failed) or
-    ``interrupted`` (running when Ctrl-C stopped the grid)."""
+    ``interrupted`` (submitted, not yet recorded when Ctrl-C stopped the grid)."""
 
     state: dict[str, str] = field(default_factory=dict)
     errors: dict[str, str] = field(default_factory=dict)
@@ -493,13 +493,12 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
     ready: dict[str, dict] = {}     # stages to run, not submitted yet -> their Ray options
     pushed: set[str] = set()
     archive = None
-    collecting = None               # a finished stage whose result is being fetched and recorded
+    started: set[str] = set()       # every stage submitted; those without a state yet are in flight
     try:
         ensure_remote(root, chosen)
         while True:
-            submitted = {entry.name for entry in running.values()}
             for stage in stages.values():
-                if stage.name in outcome.state or stage.name in submitted or stage.name in ready:
+                if stage.name in outcome.state or stage.name in started or stage.name in ready:
                     continue
                 decision = _decide(root, stage, outcome.state, stale)
                 if decision is None:
@@ -521,12 +520,13 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
                 ref = task.options(max_retries=max_retries, retry_exceptions=[StageKilled], **options).remote(
                     archive, stage, chosen, workspaces, {var: os.environ.get(var) for var in THREAD_VARS})
                 running[ref] = _Running(name, options)
+                started.add(name)
                 log(f"grid: {name} submitted")
             if not running:
                 break
             done, _ = ray.wait(list(running), num_returns=1)
             for ref in done:
-                name = collecting = running.pop(ref).name
+                name = running.pop(ref).name
                 try:
                     result = ray.get(ref)
                 except ray.exceptions.RayError as error:  # the command failed, or retries ran out
@@ -543,13 +543,13 @@ def run(root: Path, address: str | None = None, remote: str | None = None, dvcfi
                     continue
                 archive = None  # the lock changed: the next workspaces get the new one
                 result["seconds"]["integrate"] = time.perf_counter() - mark
-                outcome.state[name], collecting = "ran", None
+                outcome.state[name] = "ran"
                 outcome.runs[name] = {k: v for k, v in result.items() if k not in ("files", "lock")}
                 log(f"grid: {name} ran on node {str(result['node'])[:8]} in {result['seconds']['repro']:.1f} s "
                     f"(task {result['seconds']['task']:.1f} s)")
     except KeyboardInterrupt:
-        for name in [entry.name for entry in running.values()] + ([collecting] if collecting else []):
-            outcome.state.setdefault(name, "interrupted")
+        for name in started - outcome.state.keys():  # running, or finished but not yet recorded
+            outcome.state[name] = "interrupted"
         raise GridInterrupted(outcome) from None
     finally:
         if started_here:
