@@ -335,6 +335,7 @@ stages:
       - policy.n_envs
       - policy.replay_buffer_gb
       - policy.torch_threads
+      - policy.device
       - policy.setting
       - ablation.settings.${policy.setting}
     outs:

@@ -99,6 +99,7 @@ policy:
   n_envs: 2
   replay_buffer_gb: 4
   torch_threads: 2
+  device: cpu
   demonstrations:
     episodes: 0
     sigma: 0.1

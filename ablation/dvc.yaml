@@ -53,6 +53,7 @@ stages:
       - policy.n_envs
       - policy.replay_buffer_gb
       - policy.torch_threads
+      - policy.device
       - ablation.representation
       - ablation.timesteps
       - ablation.validation_seed

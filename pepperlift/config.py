@@ -391,6 +391,10 @@ class PolicyConfig(_Strict):
     n_envs: int = Field(ge=1, le=16, description="environments stepped in parallel processes")
     replay_buffer_gb: float = Field(gt=0.0, le=512.0, description="replay buffers are capped to this size")
     torch_threads: int = Field(ge=1, le=64)
+    device: Literal["cpu", "auto", "cuda"] = Field(
+        description="the learners' torch device: cpu (the same numbers on every run of one machine type), auto "
+                    "(a GPU when the stage sees one; `grid run` gives one to each pixel cell where the cluster "
+                    "has GPUs) or cuda (a GPU required)")
     demonstrations: DemonstrationsConfig
     setting: str = Field(description="the lever setting of ablation.settings merged over arm, env and policy for "
                                      "every cell (sb3_defaults = {} = the paper protocol)")

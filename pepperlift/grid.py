@@ -354,7 +354,9 @@ def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | No
             dvc(workspace, "pull", "--remote", remote.name, *stage.upstream)
         seconds["pull"] = time.perf_counter() - mark
         mark = time.perf_counter()
-        result = _guarded([_dvc_bin(), "repro", "--single-item", stage.name], workspace, threads)
+        gpus = _gpu_ids()
+        visible = {} if gpus is None else {"CUDA_VISIBLE_DEVICES": ",".join(gpus)}
+        result = _guarded([_dvc_bin(), "repro", "--single-item", stage.name], workspace, {**(threads or {}), **visible})
         seconds["repro"] = time.perf_counter() - mark
         output = (result.stdout + result.stderr)[-4000:]
         if result.returncode != 0:
@@ -368,9 +370,22 @@ def run_stage(archive: bytes, stage: Stage, remote: Remote, workspaces: str | No
         files = _read_outs(workspace, stage.small_outs)
         seconds["task"] = time.perf_counter() - started
         return {"stage": stage.name, "lock": entry, "files": files, "seconds": seconds, "node": _node_id(),
-                "pid": os.getpid(), "host": socket.gethostname(), "workspace": str(workspace)}
+                "pid": os.getpid(), "host": socket.gethostname(), "workspace": str(workspace), "gpus": gpus}
     finally:
         shutil.rmtree(workspace, ignore_errors=True)
+
+
+def _gpu_ids() -> list[str] | None:
+    """The GPUs Ray gave this task (``[]``: none, and the stage's command sees none: Ray itself leaves
+    ``CUDA_VISIBLE_DEVICES`` alone for a task that asked for no GPU); None outside Ray."""
+    try:
+        import ray
+
+        if not ray.is_initialized():
+            return None
+        return [str(i) for i in ray.get_gpu_ids()]
+    except Exception:  # outside a Ray task
+        return None
 
 
 def _node_id() -> str | None:
@@ -597,19 +612,31 @@ def policy_resources(params, cluster: list[dict]) -> Callable[[Stage], dict]:
     """Ray options per stage of this project from its params (a ``Params``): a policy cell takes
     ``max(policy.n_envs, policy.torch_threads)`` CPUs, capture and mining their workers, others one; never
     more than the largest node of ``cluster`` (a list of node resources) offers, else it could never start.
-    No GPU is requested: the learners train on the CPU (``device="cpu"`` in :mod:`pepperlift.policy`)."""
+    GPUs follow ``policy.device``: ``cpu`` asks for none; ``auto`` gives one to each pixel cell when a node of
+    ``cluster`` has one (the other cells train on the CPU); ``cuda`` gives one to every training cell, and a
+    cluster without GPUs is a GridError. A stage that asked for no GPU sees none (:func:`run_stage`)."""
     largest = max((node.get("CPU", 1.0) for node in cluster), default=1.0)
+    has_gpu = max((node.get("GPU", 0.0) for node in cluster), default=0.0) >= 1.0
     policy = params.policy
+    if policy.device == "cuda" and not has_gpu:
+        raise GridError("policy.device is cuda but no node of the Ray cluster has a GPU; set policy.device to "
+                        "auto (GPUs where there are some) or cpu, or join a cluster with GPU nodes")
+
+    def pixels(stage: Stage) -> bool:
+        if stage.key.startswith("ablation_cell"):
+            return params.ablation.representation.startswith("pixels_")
+        return "-pixels_" in stage.key  # train_policy@<algo>-<representation>-<seed>
 
     def options(stage: Stage) -> dict:
-        cpus = 1.0
+        cpus, gpus = 1.0, 0.0
         if stage.key.startswith(("train_policy", "ablation_cell")):
             cpus = float(max(policy.n_envs, policy.torch_threads))
+            gpus = float(policy.device == "cuda" or (policy.device == "auto" and has_gpu and pixels(stage)))
         elif stage.key.startswith("capture"):
             cpus = float(params.capture.workers)
         elif stage.key.startswith("mine_examples"):
             cpus = float(params.mining.workers)
-        return {"num_cpus": min(cpus, largest)}
+        return {"num_cpus": min(cpus, largest), **({"num_gpus": gpus} if gpus else {})}
 
     return options
 

@@ -9,6 +9,9 @@ Two settings are ours and documented where they are set:
   steps as environment steps in the rollout"), so each collected transition is followed by one
   update, exactly as with SB3's single-env default (``train_freq=1``, ``gradient_steps=1``).
 
+Learners train on the CPU (``policy.device: cpu``) unless the profile asks for a GPU (``auto`` or ``cuda``,
+:func:`torch_device`); policies are always loaded onto the CPU to be evaluated.
+
 Policies are saved as SB3 zips, which contain cloudpickled objects: :func:`load_policy`
 loads one only after its sha256 matches the manifest written next to it by :func:`save_policy`.
 Never load policy files from untrusted sources.
@@ -16,6 +19,7 @@ Never load policy files from untrusted sources.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,6 +45,28 @@ POLICY_FILE = "policy.zip"
 
 class PolicyError(ArtifactError):
     """A policy file is missing, tampered with, or does not match what it is loaded for."""
+
+
+#: The values of ``policy.device``.
+DEVICES = ("cpu", "auto", "cuda")
+
+
+def torch_device(requested: str) -> str:
+    """The torch device a learner with ``policy.device`` = ``requested`` trains on: ``cpu`` stays ``cpu``; ``auto``
+    is ``cuda`` when torch sees a GPU (under `grid run`, only the one Ray gave the task), else ``cpu``; ``cuda``
+    without a GPU is a PolicyError."""
+    if requested not in DEVICES:
+        raise PolicyError(f"policy.device: {requested!r} is not one of {list(DEVICES)}")
+    if requested == "cpu":
+        return "cpu"
+    import torch
+
+    if torch.cuda.is_available():
+        return "cuda"
+    if requested == "cuda":
+        raise PolicyError("policy.device is cuda but torch sees no GPU here (CUDA_VISIBLE_DEVICES="
+                          f"{os.environ.get('CUDA_VISIBLE_DEVICES', 'unset')!r}); set it to auto or cpu")
+    return "cpu"
 
 
 def algorithm_class(name: str):
@@ -69,8 +95,12 @@ class TrainSpec:
     demo_cycle: tuple[tuple[float, ...], ...] = ()
     #: ``policy.selection`` as a dict (``{}`` = off: the cell keeps its last actor).
     selection: dict = field(default_factory=dict)
+    #: ``policy.device``: ``cpu``, ``auto`` (a GPU when torch sees one) or ``cuda`` (a GPU required).
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
+        if self.device not in DEVICES:
+            raise ValueError(f"policy.device: {self.device!r} is not one of {list(DEVICES)}")
         if self.uses_demonstrations and self.algorithm not in ("ddpg", "td3"):
             raise ValueError(f"policy.demonstrations: behaviour cloning is built for ddpg and td3, not "
                              f"{self.algorithm!r}; set policy.demonstrations.episodes to 0 for it")
@@ -102,7 +132,8 @@ class TrainSpec:
             notes.append(f"arm.ranges set by setting {cfg.setting} (commands -1..1 span them): " + ", ".join(spans))
         selection = cfg.selection.model_dump() if cfg.selection.every > 0 else {}
         return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
-                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle, selection)
+                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle, selection,
+                   cfg.device)
 
     @property
     def name(self) -> str:
@@ -277,6 +308,7 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
     from pepperlift.representations import get
 
     torch.set_num_threads(spec.torch_threads)
+    device = torch_device(spec.device)
     representation = get(spec.representation)
     build_env(settings, spec.representation, resource).close()  # bad models fail here, with a clear error
     env = make_vec_env(settings, spec.representation, resource, spec.n_envs, spec.seed)
@@ -289,7 +321,7 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         algorithm = algorithm_class(spec.algorithm)
         if spec.uses_demonstrations:
             algorithm = with_behaviour_cloning(algorithm)
-        model = algorithm(representation.policy, env, seed=spec.seed, verbose=0, device="cpu",
+        model = algorithm(representation.policy, env, seed=spec.seed, verbose=0, device=device,
                           **_sb3_arguments(kwargs, env.action_space))
         log = EpisodeLog(spec.n_envs, settings.env.success_threshold)
         start = time.perf_counter()
@@ -331,6 +363,8 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "first_gt_success_step": first_gt_success(episodes),
         "demonstrations": demonstrated,
         "selection": chosen,
+        # a cell a GPU trained says so (its numbers may differ from a CPU run's); a CPU cell has no device key
+        **({"device": device} if device != "cpu" else {}),
     }
     return model, log, summary
 

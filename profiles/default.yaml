@@ -146,6 +146,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   n_envs: 2                # environments in parallel processes (gradient_steps=-1 keeps 1 update/transition)
   replay_buffer_gb: 4      # cap of each replay buffer (the one allowed deviation, for image observations)
   torch_threads: 2
+  device: cpu              # learners' torch device: cpu | auto (a GPU if the stage sees one) | cuda
   demonstrations:          # learning from scripted grasp demonstrations (pepperlift/demonstrations.py)
     episodes: 0            # noisy demonstrations into the replay buffer (in the budget); 0 = off (paper)
     sigma: 0.1             # noise on each demonstrated command (normalised units)

@@ -104,6 +104,7 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("policy.demonstrations.episodes", 2.5, "policy.demonstrations.episodes"),  # float for int
     ("policy.demonstrations", KeyError, "policy.demonstrations"),        # missing section
     ("policy.setting", "reach_fast", "policy.setting"),                  # names no ablation setting
+    ("policy.device", "gpu", "policy.device"),                           # cpu, auto or cuda
     ("policy.extra_seeds.seeds", [0, 1], "policy.extra_seeds"),          # seed 0 is in policy.seeds
     ("policy.extra_seeds.representations", ["pca51"], "policy.extra_seeds"),  # not a trained representation
     ("policy.demonstrations.per_representation", {"pca50": {"episodez": 2}},

@@ -400,3 +400,46 @@ def test_policy_cells_ask_for_their_cores_capped_at_the_largest_node(smoke_param
     assert options(stage("capture")) == {"num_cpus": float(params.capture.workers)}
     assert options(stage("report")) == {"num_cpus": 1.0}
     assert grid.policy_resources(params, [{"CPU": 2.0}])(stage("train_policy@td3-rewards15-0")) == {"num_cpus": 2.0}
+
+
+@pytest.mark.parametrize("device, pixel_gpus, vector_gpus", [("cpu", 0, 0), ("auto", 1, 0), ("cuda", 1, 1)])
+def test_policy_cells_ask_for_a_gpu_as_policy_device_says_when_the_cluster_has_one(smoke_params, device,
+                                                                                   pixel_gpus, vector_gpus):
+    def stage(key: str) -> grid.Stage:
+        return grid.Stage(key, "dvc.yaml", key, (), (), ())
+
+    params = smoke_params.model_copy(update={"policy": smoke_params.policy.model_copy(update={"device": device})})
+    options = grid.policy_resources(params, [{"CPU": 2.0}, {"CPU": 4.0, "GPU": 1.0}])
+    assert options(stage("train_policy@td3-pixels_80x60-0")).get("num_gpus", 0) == pixel_gpus
+    assert options(stage("train_policy@td3-rewards15-0")).get("num_gpus", 0) == vector_gpus
+    assert "num_gpus" not in options(stage("evaluate_policy@td3-pixels_80x60-0"))  # policies are evaluated on the CPU
+    if device == "cuda":  # a GPU required where there is none: refused before anything runs
+        with pytest.raises(grid.GridError, match="policy.device is cuda but no node of the Ray cluster has a GPU"):
+            grid.policy_resources(params, [{"CPU": 2.0}])
+    else:  # no GPU in the cluster: every cell on the CPU
+        assert "num_gpus" not in grid.policy_resources(params, [{"CPU": 2.0}])(stage("train_policy@td3-pixels_80x60-0"))
+
+
+GPU_TRAIN = "import os, sys; open(f'model{sys.argv[1]}.txt', 'w').write(os.environ.get('CUDA_VISIBLE_DEVICES', 'unset'))\n"
+
+
+def test_a_stage_given_a_gpu_sees_only_that_one_and_the_others_see_none(tmp_path):
+    """A node with one (logical) GPU: the stage that asked for it sees GPU 0; one that did not sees none
+    (Ray itself leaves CUDA_VISIBLE_DEVICES alone for a task that asked for no GPU)."""
+    root = make_project(tmp_path / "toy", {**CELLS, "train.py": GPU_TRAIN})
+    temp = Path(tempfile.mkdtemp(prefix="ray-gpu-", dir="/tmp"))
+    port = free_port()
+    node = ray_node(temp, tmp_path / "head.log", tmp_path / "workspaces", "--head", "--port", str(port),
+                    "--num-gpus", "1", "--include-dashboard", "false", "--ray-client-server-port", str(free_port()))
+    try:
+        wait_for_nodes(f"127.0.0.1:{port}", 1)
+        outcome = grid.run(root, address=f"127.0.0.1:{port}", log=lambda line: None,
+                           resources=lambda stage: {"num_cpus": 1, **({"num_gpus": 1} if stage.name == "train@1" else {})})
+    finally:
+        os.killpg(node.pid, signal.SIGTERM)
+        node.wait(timeout=60)
+        shutil.rmtree(temp, ignore_errors=True)
+    assert outcome.ok, outcome.errors
+    assert ((root / "model1.txt").read_text(), (root / "model2.txt").read_text()) == ("0", "")
+    assert (outcome.runs["train@1"]["gpus"], outcome.runs["train@2"]["gpus"]) == (["0"], [])
+    assert up_to_date(root)

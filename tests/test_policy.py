@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from pepperlift.policy import (PAPER_TIMESTEPS, CheckpointSelection, EpisodeLog, PolicyError, TrainSpec, build_env,
-                               buffer_size, load_policy, save_policy, train_policy)
+                               buffer_size, load_policy, save_policy, torch_device, train_policy)
 
 QUICK = {"learning_starts": 40, "batch_size": 16}
 
@@ -30,6 +30,20 @@ def test_training_logs_every_episode_and_reports_deviations(policy_run, env_sett
     assert summary["paper_protocol"] is False
     assert summary["deviations"][0] == f"120 training timesteps (paper: {PAPER_TIMESTEPS})"
     assert "batch_size=16" in summary["deviations"][1]
+    assert "device" not in summary  # trained on the CPU (policy.device: cpu, the default)
+
+
+def test_policy_device_takes_a_gpu_only_when_asked_and_torch_sees_one():
+    import torch
+
+    gpu = torch.cuda.is_available()
+    assert torch_device("cpu") == "cpu"
+    assert torch_device("auto") == ("cuda" if gpu else "cpu")
+    if not gpu:
+        with pytest.raises(PolicyError, match="policy.device is cuda but torch sees no GPU here"):
+            torch_device("cuda")
+    with pytest.raises(ValueError, match="policy.device: 'gpu' is not one of"):
+        TrainSpec("td3", "rewards15", 0, 100, device="gpu")
 
 
 def test_saved_policy_loads_and_acts_like_the_trained_one(policy_run, env_settings, resources):
