@@ -389,10 +389,12 @@ def test_bad_input_is_refused_before_anything_runs(tmp_path):
     shutil.rmtree(root)
 
 
-def test_policy_cells_ask_for_their_cores_capped_at_the_largest_node(smoke_params):
-    def stage(key: str) -> grid.Stage:
-        return grid.Stage(key, "dvc.yaml", key, (), (), ())
+def stage(key: str) -> grid.Stage:
+    """A stage of the default pipeline as far as its Ray options go: its name."""
+    return grid.Stage(key, "dvc.yaml", key, (), (), ())
 
+
+def test_policy_cells_ask_for_their_cores_capped_at_the_largest_node(smoke_params):
     params = smoke_params.model_copy(update={"policy": smoke_params.policy.model_copy(
         update={"n_envs": 3, "torch_threads": 2})})
     options = grid.policy_resources(params, [{"CPU": 16.0}, {"CPU": 2.0}])
@@ -405,9 +407,6 @@ def test_policy_cells_ask_for_their_cores_capped_at_the_largest_node(smoke_param
 @pytest.mark.parametrize("device, pixel_gpus, vector_gpus", [("cpu", 0, 0), ("auto", 1, 0), ("cuda", 1, 1)])
 def test_policy_cells_ask_for_a_gpu_as_policy_device_says_when_the_cluster_has_one(smoke_params, device,
                                                                                    pixel_gpus, vector_gpus):
-    def stage(key: str) -> grid.Stage:
-        return grid.Stage(key, "dvc.yaml", key, (), (), ())
-
     params = smoke_params.model_copy(update={"policy": smoke_params.policy.model_copy(update={"device": device})})
     options = grid.policy_resources(params, [{"CPU": 2.0}, {"CPU": 4.0, "GPU": 1.0}])
     assert options(stage("train_policy@td3-pixels_80x60-0")).get("num_gpus", 0) == pixel_gpus
