@@ -2,17 +2,22 @@
 # pepperlift/ and stages/ that the script imports, directly or not (tests/test_dvc_deps.py derives that
 # list from the imports and fails when a dep is missing).
 # Small results (metrics/, reports/) are cache: false and committed to git; big ones live in the DVC cache.
+# Wall-clock figures and the host they were measured on go to metrics/timing/ (pepperlift.host.TIMING_DIR), the
+# only outputs that change on a rerun of the same inputs.
 stages:
   grasp_demo:
     cmd: python stages/grasp_demo.py
     deps:
       - stages/grasp_demo.py
       - stages/common.py
+      - pepperlift/artifacts.py
       - pepperlift/config.py
       - pepperlift/demo.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
       - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sheets.py
@@ -33,19 +38,24 @@ stages:
           cache: false
       - metrics/grasp_demo.json:
           cache: false
+      - metrics/timing/grasp_demo.json:
+          cache: false
 
   capture:
     cmd: python stages/capture.py
     deps:
       - stages/capture.py
       - stages/common.py
+      - pepperlift/artifacts.py
       - pepperlift/capture.py
       - pepperlift/config.py
       - pepperlift/dataset.py
       - pepperlift/demo.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
       - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sheets.py
@@ -66,6 +76,8 @@ stages:
           cache: false
       - metrics/capture.json:
           cache: false
+      - metrics/timing/capture.json:
+          cache: false
 
   train_classifier:
     matrix:
@@ -75,12 +87,14 @@ stages:
     deps:
       - stages/train_classifier.py
       - stages/common.py
+      - pepperlift/artifacts.py
       - pepperlift/classifier.py
       - pepperlift/config.py
       - pepperlift/dataset.py
       - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
+      - pepperlift/numerics.py
       - data/capture
     params:
       - seed
@@ -94,6 +108,8 @@ stages:
     outs:
       - models/classifier/e${item.epochs}-b${item.batch_size}
       - metrics/classifier/e${item.epochs}-b${item.batch_size}.json:
+          cache: false
+      - metrics/timing/classifier/e${item.epochs}-b${item.batch_size}.json:
           cache: false
     plots:
       - reports/classifier/e${item.epochs}-b${item.batch_size}/plots/metrics:
@@ -109,10 +125,12 @@ stages:
       - pepperlift/classifier.py
       - pepperlift/config.py
       - pepperlift/dataset.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
       - pepperlift/mining.py
+      - pepperlift/numerics.py
       - pepperlift/reward.py
       - pepperlift/robot.py
       - pepperlift/scene.py
@@ -139,6 +157,8 @@ stages:
       - data/mined
       - metrics/mining.json:
           cache: false
+      - metrics/timing/mining.json:
+          cache: false
 
   retrain_classifier:
     cmd: python stages/retrain_classifier.py
@@ -154,6 +174,7 @@ stages:
       - pepperlift/joints.py
       - pepperlift/meshes.py
       - pepperlift/mining.py
+      - pepperlift/numerics.py
       - pepperlift/reward.py
       - pepperlift/robot.py
       - pepperlift/scene.py
@@ -177,6 +198,8 @@ stages:
       - models/classifier_round2
       - metrics/classifier_round2.json:
           cache: false
+      - metrics/timing/classifier_round2.json:
+          cache: false
 
   export_reward:
     cmd: python stages/export_reward.py
@@ -190,6 +213,7 @@ stages:
       - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
+      - pepperlift/numerics.py
       - pepperlift/reward.py
       - pepperlift/timing.py
       - data/capture
@@ -205,6 +229,8 @@ stages:
     outs:
       - models/reward
       - metrics/reward_model.json:
+          cache: false
+      - metrics/timing/reward_model.json:
           cache: false
     metrics:
       - metrics/headline_reward_model.json:
@@ -234,6 +260,7 @@ stages:
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
       - pepperlift/reward.py
       - pepperlift/robot.py
       - pepperlift/scene.py
@@ -275,6 +302,7 @@ stages:
       - pepperlift/encoders.py
       - pepperlift/io.py
       - pepperlift/joints.py
+      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/representations.py
       - data/capture
@@ -309,6 +337,7 @@ stages:
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/representations.py
@@ -342,6 +371,8 @@ stages:
       - models/policies/${item.algo}-${item.representation}-s${item.seed}
       - metrics/policies/${item.algo}-${item.representation}-s${item.seed}.json:
           cache: false
+      - metrics/timing/policies/${item.algo}-${item.representation}-s${item.seed}.json:
+          cache: false
     plots:
       - reports/policies/${item.algo}-${item.representation}-s${item.seed}/plots/metrics:
           cache: false
@@ -372,9 +403,12 @@ stages:
       - pepperlift/encoders.py
       - pepperlift/env.py
       - pepperlift/evaluation.py
+      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
+      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/representations.py
@@ -407,6 +441,8 @@ stages:
       - evaluation.min_episodes.${item.representation}
     outs:
       - metrics/eval/${item.algo}-${item.representation}-s${item.seed}.json:
+          cache: false
+      - metrics/timing/eval/${item.algo}-${item.representation}-s${item.seed}.json:
           cache: false
     plots:
       - reports/eval/${item.algo}-${item.representation}-s${item.seed}.csv:
@@ -443,6 +479,8 @@ stages:
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
+      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/report.py
@@ -494,10 +532,11 @@ stages:
       - pepperlift/encoders.py
       - pepperlift/env.py
       - pepperlift/evaluation.py
-      - pepperlift/host.py
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
+      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/report.py

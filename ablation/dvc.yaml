@@ -28,6 +28,7 @@ stages:
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/representations.py
@@ -65,6 +66,8 @@ stages:
       - models/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}
       - metrics/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json:
           cache: false
+      - metrics/timing/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json:
+          cache: false
 
   # More validation episodes for the actors some settings' cells kept (ablation/revalidation.yaml), without
   # retraining: the report uses them in place of the cells' own 30.
@@ -91,6 +94,7 @@ stages:
       - pepperlift/io.py
       - pepperlift/joints.py
       - pepperlift/meshes.py
+      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/report.py
@@ -125,6 +129,8 @@ stages:
     outs:
       - metrics/ablation_revalidation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json:
           cache: false
+      - metrics/timing/ablation_revalidation/${item.setting}-${item.algo}-rewards15-s${item.seed}.json:
+          cache: false
 
   ablation_report:
     wdir: ..
@@ -133,9 +139,11 @@ stages:
       - stages/ablation_report.py
       - stages/common.py
       - pepperlift/ablation.py
+      - pepperlift/artifacts.py
       - pepperlift/config.py
       - pepperlift/io.py
       - pepperlift/joints.py
+      - pepperlift/numerics.py
       - pepperlift/report.py
       - pepperlift/sheets.py
       - metrics/ablation

@@ -100,7 +100,7 @@ def revalidation_done(revalidations: dict[str, dict], left_out: list[str], pendi
 def aggregate(cells: list[dict], settings: list[str], algorithms: list[str],
               reward_models: dict[tuple[str, str, int], str | None] | None = None,
               current: str | None = None) -> dict:
-    """Rows (setting, algorithm) in ``settings`` order: validation figures over seeds, speed, first GT success.
+    """Rows (setting, algorithm) in ``settings`` order: validation figures over seeds, first GT success.
     A (setting, algorithm) with no cell yet has no row. ``reward_models`` maps (setting, algorithm, seed) to the
     hash of the reward model the cell trained with (its dvc.lock dep); a row is ``current`` when every one of its
     cells used ``current``, the reward model there is now (no ``reward_models``: every row is current)."""
@@ -123,7 +123,6 @@ def aggregate(cells: list[dict], settings: list[str], algorithms: list[str],
                 "first_gt_success_step": firsts,
                 # policy.selection: the training step of the actor each seed kept (None: its last actor).
                 "kept_step": [(c.get("selection") or {}).get("chosen_step") for c in runs],
-                "train_seconds": _stats([c["train_seconds"] for c in runs]),
             }
             if reward_models is not None:
                 hashes = [reward_models.get((setting, algorithm, c["seed"])) for c in runs]
@@ -177,8 +176,8 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
         "predicted = episodes the reward model ended; disagreement = episodes where the two differ.",
         "",
         "| setting | algorithm | GT success % | predicted success % | disagreement % | validation episodes (per seed) "
-        "| first GT success (step, per seed) | actor kept (step, per seed) | train s (mean) | overrides |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| first GT success (step, per seed) | actor kept (step, per seed) | overrides |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows.values():
         firsts = ", ".join("–" if f is None else str(f) for f in row["first_gt_success_step"])
@@ -188,7 +187,7 @@ def markdown(rows: dict, chosen: str, representation: str, timesteps: int, valid
                      f"{row['algorithm'].upper()} | {_pct(row['gt_success_rate'])} | "
                      f"{_pct(row['predicted_success_rate'])} | {_pct(row['disagreement_rate'])} | "
                      f"{', '.join(str(n) for n in row.get('validation_episodes', []))} | {firsts} | {kept} | "
-                     f"{row['train_seconds']['mean']:.0f} | `{row['overrides'] or 'SB3 defaults, paper protocol'}` |")
+                     f"`{row['overrides'] or 'SB3 defaults, paper protocol'}` |")
     lines += [""]
     stale = [row for row in rows.values() if not _current(row)]
     if stale:

@@ -8,12 +8,15 @@ softmax probability of class 1 (success).
 
 from __future__ import annotations
 
+import json
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
 from pepperlift.dataset import Split
+from pepperlift.io import canonical_zip
 
 
 def _quiet_tensorflow() -> None:
@@ -28,19 +31,52 @@ def build_model(size: tuple[int, int]):
     from keras import layers
 
     width, height = size
+    # Every layer named (the names Keras gives the first model a process builds): its automatic names count
+    # up within a process, and they are part of the saved archive.
     return keras.Sequential([
         keras.Input((height, width, 3), name="image"),
-        layers.Rescaling(1.0 / 255),
-        layers.Conv2D(16, 3, padding="same", activation="relu"),
-        layers.MaxPooling2D(),
-        layers.Conv2D(32, 3, padding="same", activation="relu"),
-        layers.MaxPooling2D(),
-        layers.Conv2D(64, 3, padding="same", activation="relu"),
-        layers.MaxPooling2D(),
-        layers.Flatten(),
-        layers.Dense(128, activation="relu"),
+        layers.Rescaling(1.0 / 255, name="rescaling"),
+        layers.Conv2D(16, 3, padding="same", activation="relu", name="conv2d"),
+        layers.MaxPooling2D(name="max_pooling2d"),
+        layers.Conv2D(32, 3, padding="same", activation="relu", name="conv2d_1"),
+        layers.MaxPooling2D(name="max_pooling2d_1"),
+        layers.Conv2D(64, 3, padding="same", activation="relu", name="conv2d_2"),
+        layers.MaxPooling2D(name="max_pooling2d_2"),
+        layers.Flatten(name="flatten"),
+        layers.Dense(128, activation="relu", name="dense"),
         layers.Dense(2, name="logits"),
     ], name="reward_classifier")
+
+
+#: What a saved model's ``metadata.json`` says for ``date_saved`` (Keras writes the save time there).
+FIXED_DATE_SAVED = "1980-01-01@00:00:00"
+
+
+def _renumber_shared_objects(config, numbers: dict[int, int]):
+    """``config`` with each ``shared_object_id`` (Keras writes a Python ``id()``, a memory address) replaced
+    by its order of first appearance: objects shared before are shared after, and the ids are the same on
+    every save."""
+    if isinstance(config, dict):
+        return {key: (numbers.setdefault(value, len(numbers) + 1) if key == "shared_object_id"
+                      else _renumber_shared_objects(value, numbers)) for key, value in config.items()}
+    if isinstance(config, list):
+        return [_renumber_shared_objects(value, numbers) for value in config]
+    return config
+
+
+def _canonical_keras_entry(name: str, data: bytes) -> bytes:
+    if name == "metadata.json":
+        return json.dumps({**json.loads(data), "date_saved": FIXED_DATE_SAVED}).encode()
+    if name == "config.json":
+        return json.dumps(_renumber_shared_objects(json.loads(data), {})).encode()
+    return data
+
+
+def save_model(model, path: str | Path) -> Path:
+    """Save a Keras model as a ``.keras`` archive whose bytes depend on the model only: no save time, no
+    memory addresses, fixed zip entry times (``model.save`` alone writes a new file on every save)."""
+    model.save(path)
+    return canonical_zip(path, _canonical_keras_entry)
 
 
 def seed_everything(seed: int) -> None:
@@ -104,7 +140,7 @@ def train(train_split: Split, val_split: Split, size, epochs: int, batch_size: i
 
     seed_everything(seed)
     model = build_model(size)
-    model.compile(optimizer=keras.optimizers.Adam(learning_rate),
+    model.compile(optimizer=keras.optimizers.Adam(learning_rate, name="adam"),
                   loss=keras.losses.SparseCategoricalCrossentropy(from_logits=True),
                   metrics=["accuracy"])
 

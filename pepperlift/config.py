@@ -42,8 +42,18 @@ class CubeConfig(_Strict):
         return self
 
 
+#: The scene's geometry that params are checked against (world frame: x ahead of Pepper, y to its left, z up,
+#: metres; tests/test_scene.py measures each in the simulator). The table top's x and y extent
+#: (assets/table.urdf), a cube's edge (assets/cube.urdf), Pepper's right shoulder joint at the home pose and the
+#: distance from it to the farthest finger link with the arm straight (0.452 m at home), rounded up.
+TABLE_TOP_SIZE = (0.6, 0.8)
+CUBE_EDGE = 0.04
+RIGHT_SHOULDER_XY = (-0.057, -0.150)
+ARM_REACH = 0.46
+
+
 class SceneConfig(_Strict):
-    """Physics and object layout of the grab-and-lift scene."""
+    """Physics and object layout of the grab-and-lift scene (positions in the world frame, metres)."""
 
     physics_hz: int = Field(ge=60, le=1000)
     solver_iterations: int = Field(ge=1, le=500)
@@ -64,6 +74,25 @@ class SceneConfig(_Strict):
         names = [cube.name for cube in self.cubes]
         if len(set(names)) != len(names):
             raise ValueError(f"cubes: names must be unique, got {names}")
+        return self
+
+    @model_validator(mode="after")
+    def _cubes_on_the_table_apart(self) -> SceneConfig:
+        """Every placement the jitter allows keeps each cube (at any yaw) on the table top and off the others."""
+        radius = CUBE_EDGE / math.sqrt(2)  # the footprint's half-diagonal: its reach at any yaw
+        for index, cube in enumerate(self.cubes):
+            for axis, (centre, half) in enumerate(zip(self.table_xy, (size / 2 for size in TABLE_TOP_SIZE))):
+                if abs(cube.xy[axis] - centre) + self.cube_jitter_xy + radius > half + 1e-9:
+                    raise ValueError(
+                        f"cubes.{index}.xy: {cube.name} at {list(cube.xy)} with cube_jitter_xy {self.cube_jitter_xy} "
+                        f"can leave the table top ({TABLE_TOP_SIZE[0]} x {TABLE_TOP_SIZE[1]} m centred at "
+                        f"table_xy {list(self.table_xy)}) along {'xy'[axis]}")
+        for i, first in enumerate(self.cubes):
+            for j, second in enumerate(self.cubes[i + 1:], start=i + 1):
+                apart = math.dist(first.xy, second.xy)
+                if apart < 2 * (radius + math.sqrt(2) * self.cube_jitter_xy):
+                    raise ValueError(f"cubes.{j}.xy: {second.name} is {apart:.3f} m from {first.name}: with "
+                                     f"cube_jitter_xy {self.cube_jitter_xy} the two can overlap")
         return self
 
 
@@ -513,6 +542,12 @@ class Params(_Strict):
         names = [cube.name for cube in self.scene.cubes]
         if self.demo.cube not in names:
             raise ValueError(f"demo.cube: {self.demo.cube!r} is not one of scene.cubes {names}")
+        index = names.index(self.demo.cube)
+        distance = math.dist(self.scene.cubes[index].xy, RIGHT_SHOULDER_XY)
+        if distance > ARM_REACH:
+            raise ValueError(f"scene.cubes.{index}.xy: the grasped cube {self.demo.cube} is {distance:.3f} m from "
+                             f"Pepper's right shoulder {list(RIGHT_SHOULDER_XY)} in the table's plane; the arm "
+                             f"reaches {ARM_REACH} m")
         c = self.classifier
         used = max(c.train_sessions + c.val_sessions + c.test_sessions)
         if used >= self.capture.sessions:
@@ -596,20 +631,45 @@ def with_setting(params: Params, name: str) -> Params:
     ``policy.setting`` naming it."""
     if name not in params.ablation.settings:
         raise ConfigError(f"ablation.settings: no setting {name!r}; choose one of {sorted(params.ablation.settings)}")
-    overrides = params.ablation.settings[name]
-    if not overrides and params.policy.setting == name:
+    if not params.ablation.settings[name] and params.policy.setting == name:
         return params
-    merged = apply_overrides(params.model_dump(mode="json"), overrides)
-    merged["policy"]["setting"] = name
-    return parse_params(merged, source=f"params.yaml + ablation.settings.{name}")
+    return _validated(_merged(params, name), source=f"params.yaml + ablation.settings.{name}")
 
 
-def parse_params(raw: Any, source: str = "params.yaml") -> Params:
-    """Validate a parsed params mapping; raise ConfigError naming every bad key."""
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(raw).__name__}")
+def _validated(raw: dict, source: str) -> Params:
     try:
         # JSON mode: arrays may fill tuples, but no string is ever coerced to a number.
         return Params.model_validate_json(json.dumps(raw, default=str))
     except ValidationError as error:
         raise ConfigError(_describe(error, source)) from None
+
+
+def _merged(params: Params, name: str) -> dict:
+    """The raw params of lever setting ``name``: its overrides merged over ``params``, ``policy.setting`` naming it."""
+    merged = apply_overrides(params.model_dump(mode="json"), params.ablation.settings[name])
+    merged["policy"]["setting"] = name
+    return merged
+
+
+def check_settings(params: Params, source: str = "params.yaml") -> None:
+    """Validate every lever setting of ``ablation.settings`` merged over ``params`` as its cell merges it
+    (:func:`with_setting`): a bad value in the tenth setting fails when params are read, before any stage runs,
+    not hours into the study. ConfigError naming ``ablation.settings.<name>`` and the key it sets."""
+    problems = []
+    for name in params.ablation.settings:
+        try:
+            _validated(_merged(params, name), f"{source}: ablation.settings.{name}")
+        except ConfigError as error:
+            problems.append(str(error))
+    if problems:
+        raise ConfigError("\n".join(problems))
+
+
+def parse_params(raw: Any, source: str = "params.yaml") -> Params:
+    """Validate a parsed params mapping and every lever setting merged over it (:func:`check_settings`);
+    raise ConfigError naming every bad key."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(raw).__name__}")
+    params = _validated(raw, source)
+    check_settings(params, source)
+    return params

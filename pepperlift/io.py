@@ -15,7 +15,8 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator, Sequence
+import zipfile
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -74,6 +75,31 @@ def png_bytes(image: np.ndarray | Image.Image) -> bytes:
 
 def write_png(path: str | Path, image: np.ndarray | Image.Image) -> Path:
     return atomic_write_bytes(path, png_bytes(image))
+
+
+#: The entry time of every zip archive this project writes (the earliest a zip can hold): archives of the
+#: same content are then the same bytes, whenever they were written.
+FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def canonical_zip(path: str | Path, edit: Callable[[str, bytes], bytes | None] | None = None) -> Path:
+    """Rewrite the zip archive ``path`` in place (atomically) with :data:`FIXED_ZIP_TIME` on every entry and
+    each entry's bytes passed through ``edit(name, data)`` (``None`` drops the entry); order, compression and
+    permissions stay. Libraries stamp their save time into archives (Keras, Stable-Baselines3): after this,
+    two saves of the same content are byte-identical, so DVC sees no new output."""
+    path = Path(path)
+    with zipfile.ZipFile(path) as archive:
+        entries = [(info, archive.read(info.filename)) for info in archive.infolist()]
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for info, data in entries:
+            data = edit(info.filename, data) if edit is not None else data
+            if data is None:
+                continue
+            fixed = zipfile.ZipInfo(info.filename, date_time=FIXED_ZIP_TIME)
+            fixed.compress_type, fixed.external_attr = info.compress_type, info.external_attr
+            archive.writestr(fixed, data)
+    return atomic_write_bytes(path, buffer.getvalue())
 
 
 def csv_bytes(header: Sequence[str], rows: Iterable[Sequence]) -> bytes:

@@ -19,7 +19,9 @@ Never load policy files from untrusted sources.
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,7 +32,7 @@ import numpy as np
 
 from pepperlift.artifacts import ArtifactError, read_manifest, verified_file, write_manifest
 from pepperlift.config import ConfigError, Params, with_setting
-from pepperlift.io import csv_bytes, staged_folder
+from pepperlift.io import canonical_zip, csv_bytes, staged_folder
 from pepperlift.demonstrations import with_behaviour_cloning
 from pepperlift.evaluation import mean, success_rates
 
@@ -41,6 +43,9 @@ ALGORITHMS = {"ddpg": "DDPG", "td3": "TD3", "sac": "SAC"}
 PAPER_TIMESTEPS = 10_000
 SB3_DEFAULT_BUFFER = 1_000_000
 POLICY_FILE = "policy.zip"
+#: The keys of :func:`train_policy`'s summary that are wall-clock figures: the training stages write them to
+#: the cell's timing file (:func:`pepperlift.host.write_timing`), not to its result.
+TIMING_KEYS = ("train_seconds", "seconds_per_step")
 
 
 class PolicyError(ArtifactError):
@@ -185,11 +190,12 @@ def check_names(params: Params, source: str = "params.yaml") -> None:
 
 def grid_params(params: Params, setting: str | None = None) -> Params:
     """``params`` as a policy trains with them: the lever setting ``ablation.settings[setting]`` (default
-    ``policy.setting``) merged in, every algorithm and representation name checked."""
+    ``policy.setting``) merged in, every algorithm and representation name checked, in every setting of
+    ``ablation.settings`` (a bad one fails the first stage that reads the grid, not its own cell, hours later)."""
     check_names(params)
-    merged = with_setting(params, params.policy.setting if setting is None else setting)
-    check_names(merged, source=f"params.yaml + ablation.settings.{setting or params.policy.setting}")
-    return merged
+    for name in params.ablation.settings:
+        check_names(with_setting(params, name), source=f"params.yaml + ablation.settings.{name}")
+    return with_setting(params, params.policy.setting if setting is None else setting)
 
 
 def grid_cell(params: Params, algorithm: str, representation: str, seed: int) -> TrainSpec:
@@ -323,6 +329,9 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
             algorithm = with_behaviour_cloning(algorithm)
         model = algorithm(representation.policy, env, seed=spec.seed, verbose=0, device=device,
                           **_sb3_arguments(kwargs, env.action_space))
+        # SB3 seeds the action space only; an observation space that something samples from (the pixel
+        # cells' does) would otherwise draw its seed from the OS and pickle it into every saved zip.
+        model.observation_space.seed(spec.seed)
         log = EpisodeLog(spec.n_envs, settings.env.success_threshold)
         start = time.perf_counter()
         demonstrated = _learn_from_demonstrations(model, env, spec) if spec.uses_demonstrations else None
@@ -475,10 +484,35 @@ def _sb3_arguments(hyperparameters: dict, action_space) -> dict:
     return arguments
 
 
+_ADDRESS = re.compile(r" at 0x[0-9a-f]+")
+
+
+def _canonical_sb3_entry(name: str, data: bytes) -> bytes:
+    """One entry of an SB3 zip without what changes from save to save: ``data``'s ``start_time`` (the training's
+    start, which ``learn`` sets again) and the memory addresses in the readable descriptions SB3 writes beside
+    each pickled object (the loader reads only ``:serialized:``); ``system_info.txt`` without its OS line (the
+    kernel build: the same policy trained on another machine is the same file)."""
+    if name == "data":
+        saved = json.loads(data)
+        if "start_time" in saved:
+            saved["start_time"] = 0
+        for value in saved.values():
+            if isinstance(value, dict) and ":serialized:" in value:
+                value.update({key: _ADDRESS.sub(" at 0x0", text) for key, text in value.items()
+                              if key != ":serialized:" and isinstance(text, str)})
+        return json.dumps(saved, indent=4).encode()  # as SB3 writes it
+    if name == "system_info.txt":
+        return b"".join(line for line in data.splitlines(keepends=True) if not line.startswith(b"- OS:"))
+    return data
+
+
 def save_policy(model, out_dir: Path, spec: TrainSpec, extra_files: dict[str, bytes] | None = None) -> Path:
-    """Write ``policy.zip`` (+ extra files) and a sha256 manifest into ``out_dir``, atomically."""
+    """Write ``policy.zip`` (+ extra files) and a sha256 manifest into ``out_dir``, atomically. The zip depends on
+    the policy only (no save time or memory addresses: :func:`_canonical_sb3_entry`), so a rerun that trains
+    the same weights writes the same bytes."""
     with staged_folder(out_dir) as staging:
         model.save(staging / POLICY_FILE)
+        canonical_zip(staging / POLICY_FILE, _canonical_sb3_entry)
         for name, data in (extra_files or {}).items():
             (staging / name).write_bytes(data)
         write_manifest(staging, [POLICY_FILE, *(extra_files or {})], algorithm=spec.algorithm,

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from pepperlift.artifacts import MANIFEST, ArtifactError, onnx_session, read_manifest, verified_file, write_manifest
-from pepperlift.classifier import success_probability
+from pepperlift.classifier import save_model, success_probability
 from pepperlift.dataset import preprocess
 from pepperlift.io import staged_folder
 
@@ -64,30 +64,6 @@ def load_keras(path: Path):
     return keras.saving.load_model(path, safe_mode=True, compile=False)
 
 
-#: Keras stamps the save time into metadata.json and the zip entries; fixed values make a re-export
-#: of the same weights byte-identical, so DVC does not see a new reward model (and retrain policies).
-FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
-FIXED_DATE_SAVED = "1980-01-01@00:00:00"
-
-
-def normalise_keras_archive(path: Path) -> None:
-    """Rewrite a .keras zip with fixed timestamps and save date (content otherwise unchanged)."""
-    path = Path(path)
-    with zipfile.ZipFile(path) as archive:
-        entries = [(info, archive.read(info.filename)) for info in archive.infolist()]
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w") as archive:
-        for info, data in entries:
-            if info.filename == "metadata.json":
-                metadata = json.loads(data)
-                metadata["date_saved"] = FIXED_DATE_SAVED
-                data = json.dumps(metadata).encode()
-            fixed = zipfile.ZipInfo(info.filename, date_time=FIXED_ZIP_TIME)
-            fixed.compress_type, fixed.external_attr = info.compress_type, info.external_attr
-            archive.writestr(fixed, data)
-    tmp.replace(path)
-
-
 def canonicalise_onnx(path: Path) -> None:
     """Rename tf2onnx's counter-numbered nodes, tensors and initializers by graph order, in place.
 
@@ -132,8 +108,7 @@ def export_reward_model(model, out_dir: Path, size: tuple[int, int], chosen: dic
     """Write the model files and manifest into ``out_dir`` (replaced atomically as a whole)."""
     with staged_folder(out_dir) as staging:
         model(np.zeros((1, size[1], size[0], 3), np.float32), training=False)  # build it for export
-        model.save(staging / KERAS_FILE)
-        normalise_keras_archive(staging / KERAS_FILE)
+        save_model(model, staging / KERAS_FILE)
         model.export(str(staging / ONNX_FILE), format="onnx", verbose=False)
         canonicalise_onnx(staging / ONNX_FILE)
         write_manifest(staging, [KERAS_FILE, ONNX_FILE],

@@ -3,7 +3,8 @@
 Trains ``ablation.representation`` for ``ablation.timesteps`` (or the setting's own
 ``policy.timesteps.<representation>``, the budget lever) with the setting's overrides merged over params, then plays ``ablation.validation_episodes`` deterministic validation episodes
 (seeded ``ablation.validation_seed + k``, never the test seeds). Writes
-models/ablation/<cell>/ (policy + episodes.csv) and metrics/ablation/<cell>.json.
+models/ablation/<cell>/ (policy + episodes.csv), metrics/ablation/<cell>.json and its seconds and host in
+metrics/timing/ablation/<cell>.json.
 """
 
 from __future__ import annotations
@@ -11,13 +12,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
-from pepperlift.artifacts import ArtifactError
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import evaluate, summarize
-from pepperlift.host import cpu
+from pepperlift.host import timing_file, write_timing
 from pepperlift.io import write_json
-from pepperlift.policy import (ALGORITHMS, TrainSpec, build_env, first_gt_success, grid_params, save_policy,
+from pepperlift.policy import (ALGORITHMS, TIMING_KEYS, TrainSpec, build_env, first_gt_success, grid_params, save_policy,
                                train_policy)
 
 
@@ -38,29 +38,30 @@ def main() -> None:
     cell = f"{args.setting}-{spec.name}"
     settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
     resource = ROOT / "models" / "representations" / cfg.representation
-    try:
+    model_dir = ROOT / "models" / "ablation" / cell
+    metrics = ROOT / "metrics" / "ablation" / f"{cell}.json"
+    with all_or_nothing([model_dir], [metrics, timing_file(ROOT, f"ablation/{cell}")]):
         model, log, summary = train_policy(spec, settings, resource, progress=lambda steps, episodes: print(
             f"{cell}: {steps} steps, {episodes} episodes", flush=True))
-        save_policy(model, ROOT / "models" / "ablation" / cell, spec, {"episodes.csv": log.csv()})
+        save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
         env = build_env(settings, cfg.representation, resource)
         try:
             episodes = evaluate(model, env, 1, cfg.validation_seed, cfg.validation_episodes)
         finally:
             env.close()
-    except ArtifactError as error:
-        fail(error)
-    validation = summarize(episodes)
-    write_json(ROOT / "metrics" / "ablation" / f"{cell}.json", {
-        "cell": cell, "setting": args.setting, "overrides": cfg.settings[args.setting],
-        "algorithm": args.algo, "seed": args.seed, "timesteps": summary["timesteps"],
-        "train_seconds": summary["train_seconds"], "deviations": summary["deviations"],
-        "train": {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
-                                                "mean_episode_reward", "mean_episode_length")},
-        "first_gt_success_step": first_gt_success(log.episodes),
-        "demonstrations": summary["demonstrations"], "selection": summary["selection"],
-        "gradient_updates": summary["gradient_updates"],
-        "validation": {"seed": cfg.validation_seed, **validation}, "host": cpu(),
-    })
+        validation = summarize(episodes)
+        write_json(metrics, {
+            "cell": cell, "setting": args.setting, "overrides": cfg.settings[args.setting],
+            "algorithm": args.algo, "seed": args.seed, "timesteps": summary["timesteps"],
+            "deviations": summary["deviations"],
+            "train": {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
+                                                    "mean_episode_reward", "mean_episode_length")},
+            "first_gt_success_step": first_gt_success(log.episodes),
+            "demonstrations": summary["demonstrations"], "selection": summary["selection"],
+            "gradient_updates": summary["gradient_updates"],
+            "validation": {"seed": cfg.validation_seed, **validation},
+        })
+        write_timing(ROOT, f"ablation/{cell}", {key: summary[key] for key in TIMING_KEYS})
     print(f"{cell}: validation GT success {validation['gt_success_rate']:.3f} "
           f"(predicted {validation['predicted_success_rate']:.3f}) over {validation['episodes']} episodes; "
           f"training GT {summary['gt_success_rate']:.3f}, first at step {first_gt_success(log.episodes)}, "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 
 import yaml
 
@@ -18,7 +19,7 @@ from pepperlift.ablation import parse_revalidation
 from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import evaluate, summarize
-from pepperlift.host import cpu
+from pepperlift.host import write_timing
 from pepperlift.io import write_json
 from pepperlift.policy import ALGORITHMS, build_env, grid_params, load_policy
 
@@ -53,6 +54,7 @@ def main() -> None:
             fail(f"models/ablation/{cell}: its manifest names algorithm {manifest.get('algorithm')!r}, not {args.algo!r}")
         env = build_env(settings_env, cfg.representation, ROOT / "models" / "representations" / cfg.representation)
         try:
+            start = time.perf_counter()
             played = evaluate(model, env, 1, cfg.validation_seed, episodes)
         finally:
             env.close()
@@ -67,8 +69,9 @@ def main() -> None:
         "validation": {"seed": cfg.validation_seed, **validation},
         "gt_failures": [e.seed for e in played if not e.gt_success],
         "disagreements": [e.seed for e in played if e.gt_success != e.ended_on_success],
-        "matches_cell_validation": matches, "host": cpu(),
+        "matches_cell_validation": matches,
     })
+    write_timing(ROOT, f"ablation_revalidation/{cell}", {"seconds": round(time.perf_counter() - start, 1)})
     print(f"{cell}: validation GT success {validation['gt_success_rate']:.3f} {validation['gt_success_ci95']} "
           f"(predicted {validation['predicted_success_rate']:.3f}, disagreement {validation['disagreement_rate']:.3f}) "
           f"over {validation['episodes']} episodes; its first {own['episodes']} "

@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
 from pepperlift.capture import SHEET_NAME, capture_session
+from pepperlift.host import write_timing
 from pepperlift.io import staged_folder, write_json
 
 OUT = ROOT / "data" / "capture"
@@ -43,12 +44,12 @@ def main() -> None:
         "images": images,
         "success": sum(s["success"] for s in summaries),
         "failure": sum(s["failure"] for s in summaries),
-        "sessions": summaries,
-        "seconds": round(elapsed, 1),
-        "images_per_second": round(images / elapsed, 2),
+        "sessions": [{key: value for key, value in s.items() if key != "seconds"} for s in summaries],
         "workers": workers,
         "resolution": [params.camera.width, params.camera.height],
     })
+    write_timing(ROOT, "capture", {"seconds": round(elapsed, 1), "images_per_second": round(images / elapsed, 2),
+                                   "session_seconds": [s["seconds"] for s in summaries]})
     print(f"captured {images} images in {elapsed:.0f} s ({images / elapsed:.1f} images/s) into {OUT}")
 
 

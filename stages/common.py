@@ -1,17 +1,25 @@
-"""Shared stage plumbing: read params.yaml once, validate, and report errors without a traceback."""
+"""Shared stage plumbing: the numerical libraries' kernels pinned, params.yaml read once and validated, errors
+reported without a traceback. Every stage imports this module first."""
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from pepperlift.config import ConfigError, Params, parse_params
+from pepperlift import numerics
+
+numerics.pin()  # before any stage loads TensorFlow, torch or MKL (they read these variables once)
+
+from pepperlift.artifacts import ArtifactError  # noqa: E402
+from pepperlift.config import ConfigError, Params, parse_params  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -54,3 +62,21 @@ def exit_cleanly_on_sigterm() -> None:
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _handler)
+
+
+@contextmanager
+def all_or_nothing(folders: Sequence[Path], files: Sequence[Path]) -> Iterator[None]:
+    """A stage's outputs all or none: on any failure inside (Ctrl-C and SIGTERM too) each of ``folders`` and
+    ``files`` is removed before the error goes on, so DVC never caches half a result; a refused artifact
+    (:class:`ArtifactError`) exits 2 naming it."""
+    try:
+        yield
+    except BaseException as error:
+        for folder in folders:
+            shutil.rmtree(folder, ignore_errors=True)
+        for path in files:
+            if not path.is_dir():
+                path.unlink(missing_ok=True)
+        if isinstance(error, ArtifactError):
+            fail(error)
+        raise

@@ -1,15 +1,19 @@
 """Stage evaluate_policy (a DVC matrix cell): test one trained policy with deterministic actions.
 
 Writes metrics/eval/<cell>.json (the Table 1 figures, ground truth beside them) and
-reports/eval/<cell>.csv (one row per test episode, for dvc plots).
+reports/eval/<cell>.csv (one row per test episode, for dvc plots); its seconds and host in
+metrics/timing/eval/<cell>.json.
 """
 
 from __future__ import annotations
+
+import time
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_cell
 from pepperlift.artifacts import ArtifactError
 from pepperlift.env import EnvSettings
 from pepperlift.evaluation import episodes_csv, evaluate, summarize
+from pepperlift.host import write_timing
 from pepperlift.io import atomic_write_bytes, write_json
 from pepperlift.policy import grid_cell, grid_params, load_trained_cell
 
@@ -23,6 +27,7 @@ def main() -> None:
                                                  ROOT / "models" / "representations")
     except ArtifactError as error:
         fail(error)
+    start = time.perf_counter()
     try:
         episodes = evaluate(model, env, params.evaluation.timesteps, params.evaluation.seed,
                             params.evaluation.min_episodes[spec.representation])
@@ -33,6 +38,7 @@ def main() -> None:
                "paper_protocol": not spec.deviations(), "deviations": spec.deviations(), **summarize(episodes)}
     atomic_write_bytes(ROOT / "reports" / "eval" / f"{spec.name}.csv", episodes_csv(episodes))
     write_json(ROOT / "metrics" / "eval" / f"{spec.name}.json", summary)
+    write_timing(ROOT, f"eval/{spec.name}", {"seconds": round(time.perf_counter() - start, 1)})
     print(f"{spec.name}: avg reward {summary['avg_reward']:.3f}, avg task success {summary['avg_task_success_pct']:.2f} %,"
           f" GT success {summary['gt_success_rate']:.3f} over {summary['episodes']} episodes")
 

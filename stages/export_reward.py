@@ -15,7 +15,7 @@ import numpy as np
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.dataset import DatasetError, load_split
-from pepperlift.host import cpu
+from pepperlift.host import write_timing
 from pepperlift.io import atomic_write_bytes, csv_bytes, write_json
 from pepperlift.reward import (TARGET_P50_MS, TARGET_TEST_ACCURACY, RewardModel, RewardModelError, classifier_runs,
                                export_reward_model, latency_ms, load_keras, runtime_difference)
@@ -63,13 +63,13 @@ def main() -> None:
         "test_confusion": test_scores["confusion"],
         "mean_test_accuracy_all_configs": round(float(np.mean([runs[n]["test"]["accuracy"] for n in names])), 6),
         "onnx_vs_keras_max_abs_diff": max_diff,
-        "latency_ms_batch1": latency,
         "runtime_in_env": runtime_key,
-        "targets": {"test_accuracy": TARGET_TEST_ACCURACY, "p50_ms": TARGET_P50_MS},
+        "targets": {"test_accuracy": TARGET_TEST_ACCURACY},
         "meets_accuracy_target": test_scores["accuracy"] >= TARGET_TEST_ACCURACY,
-        "meets_latency_target": latency[runtime_key]["p50_ms"] <= TARGET_P50_MS,
-        "host": cpu(),  # the latency is this CPU's
     })
+    write_timing(ROOT, "reward_model", {  # the latency is this CPU's
+        "latency_ms_batch1": latency, "runtime_in_env": runtime_key, "target_p50_ms": TARGET_P50_MS,
+        "meets_latency_target": latency[runtime_key]["p50_ms"] <= TARGET_P50_MS})
     write_json(ROOT / "metrics" / "headline_reward_model.json", {  # the reward model's row of `dvc metrics show`
         "reward_test_accuracy": test_scores["accuracy"], "reward_test_recall": test_scores["recall"]})
     reports = ROOT / "reports" / "reward"

@@ -13,6 +13,7 @@ import numpy as np
 
 from common import ROOT, load_params
 from pepperlift.demo import filmstrip, run_grab_and_lift
+from pepperlift.host import write_timing
 from pepperlift.io import write_json, write_png
 from pepperlift.scene import GrabLiftScene
 
@@ -49,8 +50,8 @@ def main() -> None:
         "deliberate_miss": episode_summary(miss),
         "scripted_success_rate": sum(trials) / len(trials),
         "scripted_trials": len(trials),
-        "seconds": round(elapsed, 2),
     })
+    write_timing(ROOT, "grasp_demo", {"seconds": round(elapsed, 2)})
     print(f"grab success {grab[-1].success}, miss success {miss[-1].success}, "
           f"scripted success rate {sum(trials)}/{len(trials)}")
 

@@ -13,6 +13,7 @@ import time
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
 from pepperlift.io import staged_folder
+from pepperlift.host import write_timing
 from pepperlift.io import write_json
 from pepperlift.mining import mine_shard
 from pepperlift.reward import choose_classifier, classifier_runs
@@ -42,8 +43,9 @@ def main() -> None:
     write_json(ROOT / "metrics" / "mining.json", {
         "round1_classifier": chosen, "episodes": params.mining.episodes, "frames_scored": scored, **totals,
         "round1_false_positive_rate": round(totals["false_positives"] / scored, 6) if scored else 0.0,
-        "shards": summaries, "seconds": round(time.perf_counter() - start, 1),
+        "shards": summaries,
     })
+    write_timing(ROOT, "mining", {"seconds": round(time.perf_counter() - start, 1)})
     print(f"mined {totals['frames_kept']} frames scored >= {params.mining.min_probability} by {chosen} "
           f"({totals['false_positives']} false positives) from {scored} frames into {OUT}")
 

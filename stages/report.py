@@ -15,7 +15,6 @@ import csv
 import json
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
-from pepperlift.host import cpu
 from pepperlift.io import atomic_write_bytes, staged_folder, write_json
 from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, grid_params
 from pepperlift.report import (aggregate, best_run, curves_plot, film_seeds, headline, results_markdown,
@@ -79,7 +78,7 @@ def main() -> None:
     write_json(ROOT / "metrics" / "results.json", {
         "profile": params.profile, "setting": cfg.setting, "cells": cells, "filmstrips": filmed, "reward_model": reward_model,
         "evaluation_timesteps": params.evaluation.timesteps, "paper_timesteps": PAPER_TIMESTEPS,
-        "cells_off_paper_protocol": sum(not c["paper_protocol"] for c in cells.values()), "host": cpu(),
+        "cells_off_paper_protocol": sum(not c["paper_protocol"] for c in cells.values()),
     })
     with staged_folder(ROOT / "metrics" / "headline") as staging:
         for name, cell in cells.items():

@@ -17,9 +17,9 @@ import sys
 import numpy as np
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.classifier import predict_logits, scores, success_probability, train
+from pepperlift.classifier import predict_logits, save_model, scores, success_probability, train
 from pepperlift.dataset import DatasetError, Split, load_split, read_index
-from pepperlift.host import cpu
+from pepperlift.host import write_timing
 from pepperlift.io import staged_folder, write_json
 from pepperlift.mining import audit
 from pepperlift.reward import choose_classifier, classifier_runs
@@ -58,7 +58,7 @@ def main() -> None:
                                 splits["train"].files + splits["mined"].files)
             model, _, seconds = train(train_split, splits["val"], size, epochs, batch_size, cfg.learning_rate,
                                       params.seed)
-            model.save(staging / "model.keras")
+            save_model(model, staging / "model.keras")
             results = {split: scores(data.labels, success_probability(predict_logits(model, data.images)))
                        for split, data in splits.items()}
         else:
@@ -76,8 +76,8 @@ def main() -> None:
         "mined_frames": int(len(splits["mined"].labels)) if "mined" in splits else 0,
         "round1": {"val": runs[chosen]["val"], "test": runs[chosen]["test"], "audit": audits.get("round1")},
         "round2": {**results, "audit": audits.get("round2")},
-        "train_seconds": round(seconds, 1), "host": cpu(),
     })
+    write_timing(ROOT, "classifier_round2", {"train_seconds": round(seconds, 1)})
     summary = ", ".join(f"{name} {a['false_positives']}/{a['frames_scored']} FP" for name, a in audits.items())
     print(f"round 2 of {chosen}: val {results['val']['accuracy']:.4f}, test {results['test']['accuracy']:.4f}; "
           f"search audit: {summary or 'off'}")

@@ -10,9 +10,9 @@ import argparse
 import sys
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.classifier import predict_logits, scores, success_probability, train
+from pepperlift.classifier import predict_logits, save_model, scores, success_probability, train
 from pepperlift.dataset import DatasetError, load_split
-from pepperlift.host import cpu
+from pepperlift.host import write_timing
 from pepperlift.io import staged_folder, write_json
 
 
@@ -53,12 +53,13 @@ def main() -> None:
                                             cfg.learning_rate, params.seed, live)
         results = {split: scores(data.labels, success_probability(predict_logits(model, data.images)))
                    for split, data in splits.items()}
-        model.save(model_staging / "model.keras")
+        save_model(model, model_staging / "model.keras")
     write_json(ROOT / "metrics" / "classifier" / f"{name}.json", {
         "config": {"epochs": args.epochs, "batch_size": args.batch_size, "learning_rate": cfg.learning_rate},
-        **results, "train_seconds": round(seconds, 1), "host": cpu(),
+        **results,
         "history": {key: [round(float(v), 6) for v in values] for key, values in history.items()},
     })
+    write_timing(ROOT, f"classifier/{name}", {"train_seconds": round(seconds, 1)})
     print(f"{name}: val accuracy {results['val']['accuracy']:.4f}, test accuracy {results['test']['accuracy']:.4f}")
 
 

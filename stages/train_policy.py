@@ -1,20 +1,19 @@
 """Stage train_policy (a DVC matrix cell): train one algorithm x representation x seed policy.
 
 Writes models/policies/<cell>/ (policy.zip + sha256 manifest + episodes.csv),
-metrics/policies/<cell>.json (budget, protocol deviations, speed, training success) and
-reports/policies/<cell>/ (dvclive training curves).
+metrics/policies/<cell>.json (budget, protocol deviations, training success),
+metrics/timing/policies/<cell>.json (its seconds and host) and reports/policies/<cell>/ (dvclive training curves).
 """
 
 from __future__ import annotations
 
 import shutil
 
-from common import ROOT, exit_cleanly_on_sigterm, fail, load_cell
-from pepperlift.artifacts import ArtifactError
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_cell
 from pepperlift.env import EnvSettings
-from pepperlift.host import cpu
+from pepperlift.host import timing_file, write_timing
 from pepperlift.io import staged_folder, write_json
-from pepperlift.policy import grid_cell, grid_params, save_policy, train_policy
+from pepperlift.policy import TIMING_KEYS, grid_cell, grid_params, save_policy, train_policy
 
 
 def main() -> None:
@@ -29,22 +28,16 @@ def main() -> None:
         shutil.rmtree(leftover, ignore_errors=True)
     from dvclive import Live
 
-    try:
+    timing = timing_file(ROOT, f"policies/{spec.name}")
+    with all_or_nothing([model_dir, live_dir], [metrics, timing]):
         with staged_folder(live_dir) as staging:
             with Live(dir=str(staging), save_dvc_exp=False, dvcyaml=None, report=None) as live:
                 model, log, summary = train_policy(spec, settings, resource, live,
                                                    progress=lambda steps, episodes: print(
                                                        f"{spec.name}: {steps} steps, {episodes} episodes", flush=True))
             save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
-        write_json(metrics, {**summary, "host": cpu()})
-    except BaseException as error:
-        # Nothing partial stays at the final paths: all three outputs or none.
-        for path in (model_dir, live_dir):
-            shutil.rmtree(path, ignore_errors=True)
-        metrics.unlink(missing_ok=True)
-        if isinstance(error, ArtifactError):
-            fail(error)
-        raise
+        write_json(metrics, {key: value for key, value in summary.items() if key not in TIMING_KEYS})
+        write_timing(ROOT, f"policies/{spec.name}", {key: summary[key] for key in TIMING_KEYS})
     print(f"{spec.name}: {summary['timesteps']} steps in {summary['train_seconds']} s, "
           f"{summary['episodes']} episodes, GT success {summary['gt_success_rate']:.3f}")
 

@@ -17,6 +17,10 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     for _name in THREAD_VARS:
         os.environ.setdefault(_name, "1")
 
+from pepperlift import numerics  # noqa: E402  (stdlib only)
+
+numerics.pin()  # as every stage does (stages/common.py), before any test loads TensorFlow or torch
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "stages"))
 

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
+import zipfile
 
 import keras
 import numpy as np
 import pytest
 from PIL import Image
 
-from pepperlift.classifier import build_model, predict_logits, scores, success_probability, train
+from pepperlift.classifier import (FIXED_DATE_SAVED, build_model, predict_logits, save_model, scores,
+                                   success_probability, train)
+from pepperlift.io import FIXED_ZIP_TIME
 from pepperlift.dataset import DatasetError, load_split, preprocess
 from pepperlift.reward import (KERAS_FILE, MANIFEST, ONNX_FILE, RewardModel, RewardModelError, check_keras_file,
                                load_keras)
@@ -34,10 +38,20 @@ def test_tiny_training_learns_above_chance(trained, splits):
     assert result["accuracy"] > majority, result
 
 
-def test_same_seed_same_weights(splits):
+def test_same_seed_same_weights_and_the_same_archive_bytes(splits, tmp_path):
     runs = [train(splits["train"], splits["val"], SIZE, 1, 8, 1e-3, seed=11)[0] for _ in range(2)]
     for a, b in zip(runs[0].get_weights(), runs[1].get_weights()):
         np.testing.assert_array_equal(a, b)
+    first, second = (save_model(model, tmp_path / f"{i}.keras") for i, model in enumerate(runs))
+    assert first.read_bytes() == second.read_bytes()  # Keras alone writes the save time and id()s into each
+    with zipfile.ZipFile(first) as archive:
+        assert json.loads(archive.read("metadata.json"))["date_saved"] == FIXED_DATE_SAVED
+        ids = re.findall(r'"shared_object_id": (\d+)', archive.read("config.json").decode())
+        assert ids and set(ids) == {"1"}  # one dtype policy shared by every layer, numbered, not an address
+        assert {info.date_time for info in archive.infolist()} == {FIXED_ZIP_TIME}
+    loaded = load_keras(first)
+    np.testing.assert_array_equal(predict_logits(loaded, splits["val"].images),
+                                  predict_logits(runs[0], splits["val"].images))
 
 
 def test_onnx_runtime_agrees_with_keras(exported, trained, splits):

@@ -64,6 +64,10 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("profile", "fast", "profile"),                         # unknown profile name
     ("scene.cube_jitter_xy", "1e-3", "scene.cube_jitter_xy"),  # YAML 1.1 reads 1e-3 as a string
     ("scene.cube_jiter_xy", 0.01, "scene.cube_jiter_xy"),   # typo key
+    ("scene.cubes.0.xy", [0.78, -0.17], "scene.cubes.0.xy"),  # off the table's far edge with its jitter
+    ("scene.table_xy", [0.5, 0.3], "scene.cubes.0.xy"),       # the table moved from under the cubes
+    ("scene.cubes.1.xy", [0.35, -0.15], "scene.cubes.1.xy"),  # the two cubes can overlap
+    ("scene.cubes.0.xy", [0.45, 0.25], "scene.cubes.0.xy"),   # on the table, out of the arm's reach
     ("grasp", KeyError, "grasp"),                           # missing section
     ("scene.cubes.0.rgba", [1, 0, 0], "scene.cubes.0.rgba"),  # wrong length
     ("arm.ranges.RHand", [0.5, 0.2], "arm.ranges.RHand"),                # decreasing range
@@ -197,9 +201,26 @@ def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
     assert paper.policy.selection.every == 0  # the paper keeps each cell's last actor
 
 
-def test_a_setting_that_breaks_params_is_named_when_the_grid_merges_it(default_raw):
-    raw = broken(default_raw, "ablation.settings.noise", {"policy": {"hyperparameters": {"batch_szie": 8}}})
-    params = parse_params(broken(raw, "policy.setting", "noise"))  # the settings are checked where they are used
-    with pytest.raises(ConfigError, match=r"params.yaml \+ ablation.settings.noise: "
-                                          r"policy.hyperparameters: unknown key 'batch_szie'"):
-        grid_params(params)
+@pytest.mark.parametrize("overrides, key", [
+    ({"policy": {"hyperparameters": {"batch_szie": 8}}}, "policy.hyperparameters: unknown key 'batch_szie'"),
+    ({"env": {"reward_history_pad": 1.5}}, "env.reward_history_pad"),                   # out of range
+    ({"arm": {"ranges": {"RShoulderRoll": [-0.35, 0.5]}}}, "arm.ranges.RShoulderRoll"),  # past the joint limit
+    ({"policy": {"selection": {"seed": 100000}}}, "policy.selection.seed"),             # the test seeds
+])
+def test_every_lever_setting_is_validated_when_params_are_read(default_raw, overrides, key):
+    """A bad value in a setting that neither policy.setting nor ablation.run names still fails at parse time,
+    naming the setting and the key it sets, before any stage runs (not hours into the study)."""
+    raw = broken(default_raw, "ablation.settings.zz_tenth", overrides)
+    assert "zz_tenth" not in raw["ablation"]["run"] and raw["policy"]["setting"] != "zz_tenth"
+    with pytest.raises(ConfigError) as error:
+        parse_params(raw)
+    assert f"params.yaml: ablation.settings.zz_tenth: {key}" in str(error.value)
+    assert parse_params(broken(default_raw, "ablation.settings.zz_tenth", {}))  # an empty setting is the base
+
+
+def test_a_settings_unknown_representation_is_named_by_the_grid(default_raw):
+    raw = broken(default_raw, "ablation.settings.zz_tenth",
+                 {"policy": {"demonstrations": {"per_representation": {"pixels_1x1": {"episodes": 2}}}}})
+    with pytest.raises(ConfigError, match=r"params.yaml \+ ablation.settings.zz_tenth: policy.demonstrations: "
+                                          r"per_representation: unknown representation 'pixels_1x1'"):
+        grid_params(parse_params(raw))  # schema only at parse time; the registries are the grid's

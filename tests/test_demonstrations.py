@@ -9,7 +9,7 @@ import pytest
 from pepperlift.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, noisy_commands, pretrain
 from pepperlift.env import make
 from pepperlift.evaluation import OpenLoopPolicy
-from pepperlift.policy import TrainSpec, load_policy, make_vec_env, save_policy, train_policy
+from pepperlift.policy import POLICY_FILE, TrainSpec, load_policy, make_vec_env, save_policy, train_policy
 from pepperlift.representations import wrap
 from test_levers import _settings  # one copy of the env-settings override helper
 
@@ -128,6 +128,10 @@ def test_training_with_demonstrations_counts_them_and_saves_a_plain_policy(env_s
     assert any("2 scripted grasp demonstrations" in note for note in summary["deviations"])
     loaded, _ = load_policy(save_policy(model, tmp_path / spec.name, spec))
     assert type(loaded).__name__ == "TD3"
+    # Trained again, the same zip to the byte: no save time, memory address or unseeded sampler state in it.
+    again, _, _ = train_policy(spec, settings, resources / "rewards15")
+    save_policy(again, tmp_path / "again", spec)
+    assert (tmp_path / "again" / POLICY_FILE).read_bytes() == (tmp_path / spec.name / POLICY_FILE).read_bytes()
     observation = np.linspace(0.0, 0.5, 15, dtype=np.float32)
     np.testing.assert_array_equal(loaded.predict(observation, deterministic=True)[0],
                                   model.predict(observation, deterministic=True)[0])

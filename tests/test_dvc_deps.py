@@ -58,3 +58,22 @@ def test_deps_name_only_files_that_exist():
             for dep in stage.get("deps", []):
                 if dep.startswith(("stages/", "pepperlift/")) and "${" not in dep:
                     assert (ROOT / dep).exists(), f"{pipeline}: stage {name}: dep {dep} does not exist"
+
+
+def extra_deps(stage: dict) -> list[str]:
+    """Code deps (``.py`` files of the repository) that the stage's script does not import, directly or not."""
+    needed = {str(path.relative_to(ROOT)) for path in closure(ROOT / script(stage))}
+    return [dep for dep in stage.get("deps", []) if str(dep).endswith(".py") and dep not in needed]
+
+
+@pytest.mark.parametrize("pipeline, name", [(p, n) for p in PIPELINES for n in stages(p)])
+def test_no_stage_depends_on_code_it_does_not_import(pipeline, name):
+    """The other half of "deps are the imports": a stale code dep re-runs a stage (hours, for a policy cell)
+    when a module it never loads changes."""
+    assert extra_deps(stages(pipeline)[name]) == [], (
+        f"{pipeline}: stage {name} lists code deps it does not import")
+
+
+def test_an_extra_dep_is_found():
+    stage = stages("dvc.yaml")["report"]
+    assert extra_deps({**stage, "deps": [*stage["deps"], "pepperlift/grid.py"]}) == ["pepperlift/grid.py"]

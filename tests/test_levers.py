@@ -182,7 +182,7 @@ def test_wilson_interval_and_summary_have_exact_values():
 
 def _cell(setting, algorithm, seed, gt, disagreement=0.0, first=None):
     return {"setting": setting, "algorithm": algorithm, "seed": seed, "overrides": {}, "deviations": [],
-            "train_seconds": 10.0 * (seed + 1), "first_gt_success_step": first,
+            "first_gt_success_step": first,
             "train": {"gt_success_rate": gt / 2},
             "validation": {"episodes": 30, "gt_success_rate": gt, "predicted_success_rate": gt,
                            "disagreement_rate": disagreement, "avg_reward": 1.0}}
@@ -198,7 +198,6 @@ def test_ablation_aggregates_over_seeds_and_chooses_on_validation():
     selected = [{**cells[0], "selection": {"chosen_step": 6000}}, {**cells[1], "selection": None}]
     assert aggregate(selected, ["a"], ["ddpg"])["a-ddpg"]["kept_step"] == [6000, None]
     assert "| 500, – | 6000, last |" in markdown(aggregate(selected, ["a"], ["ddpg"]), "a", "rewards15", 10000, 200000)
-    assert rows["b-ddpg"]["train_seconds"] == {"mean": 15.0, "std": 5.0, "best": 20.0}
     assert winner(rows, ["a", "b"]) == "b"  # same mean GT success, less disagreement
     # A setting that has not run yet has no row, cannot win, and is named by the report.
     partial = aggregate(cells, ["a", "c"], ["ddpg", "td3"])

@@ -56,7 +56,7 @@ def test_metrics_show_is_a_small_headline_table_with_finite_values(repo):
 
 
 def test_results_have_the_full_schema_and_the_report_every_cell(repo):
-    from pepperlift.host import cpu
+    from pepperlift.host import TIMING_DIR, cpu
     from pepperlift.report import FIGURES, PAPER_LABELS
 
     root = repo["root"]
@@ -73,7 +73,10 @@ def test_results_have_the_full_schema_and_the_report_every_cell(repo):
     for algo in params["policy"]["algorithms"]:
         assert f"{algo.upper()} avg. task success %" in report
     assert "†" in report  # smoke cells are all off the paper protocol, and marked
-    assert results["host"] == cpu()  # where the figures were computed (TensorFlow differs by CPU)
+    # Where the figures were computed (the kernels differ by CPU) is in each stage's timing file, not in results.
+    timing = [root / out for out in lock_outs(root) if out.startswith(f"{TIMING_DIR}/")]
+    assert "host" not in results and len(timing) >= len(stage_names(root)) - 8  # all but films, curves, report
+    assert all(json.loads(path.read_text())["host"] == cpu() for path in timing)
     for name in ("training_curves.png", "test_curves.png", "success_by_representation.png"):
         assert (root / "reports" / "results" / name).stat().st_size > 1000
     film_stages = {s for s in stage_names(root) if s.startswith("film_policy")}
@@ -207,6 +210,27 @@ def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(own_repo):
     assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
     assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
     assert set(after) <= set(before) and all(before[name] == digest for name, digest in after.items())
+
+
+def lock_outs(root: Path) -> dict[str, str]:
+    """path -> md5 of every output dvc.lock records."""
+    stages = yaml.safe_load((root / "dvc.lock").read_text())["stages"]
+    return {out["path"]: out["md5"] for entry in stages.values() for out in entry.get("outs", [])}
+
+
+def test_a_forced_rerun_writes_the_same_bytes_except_the_timing_files(own_repo):
+    """`dvc repro --force` on a copy of the smoke run re-runs every stage, and dvc.lock records the first run's
+    md5 for every output (models, archives, images, JSON) but the timing files (pepperlift.host.TIMING_DIR)."""
+    from pepperlift.host import TIMING_DIR
+
+    root = own_repo
+    before = lock_outs(root)
+    assert ran(dvc(root, "repro", "--force")) == stage_names(root)
+    after = lock_outs(root)
+    assert set(after) == set(before)
+    timing = {path for path in before if path.startswith(f"{TIMING_DIR}/")}
+    assert len(timing) >= 10  # capture, classifiers, mining, export, every cell's training and evaluation
+    assert {path for path in before if before[path] != after[path]} - timing == set()
 
 
 def test_rebuild_from_scratch_restores_identical_images(repo, tmp_path):

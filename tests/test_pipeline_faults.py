@@ -25,7 +25,7 @@ from pipeline_helpers import (CELL, CELL_ARGS, ENV, dvc, files, ran, ran_or_rest
 
 def _cell_outputs(root: Path) -> list[Path]:
     return [root / "models" / "policies" / CELL, root / "reports" / "policies" / CELL,
-            root / "metrics" / "policies" / f"{CELL}.json"]
+            root / "metrics" / "policies" / f"{CELL}.json", root / "metrics" / "timing" / "policies" / f"{CELL}.json"]
 
 
 def _cell_output_names(root: Path) -> list[str]:

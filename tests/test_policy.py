@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
+import zipfile
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from pepperlift.policy import (PAPER_TIMESTEPS, CheckpointSelection, EpisodeLog, PolicyError, TrainSpec, build_env,
+from pepperlift.policy import (PAPER_TIMESTEPS, POLICY_FILE, CheckpointSelection, EpisodeLog, PolicyError, TrainSpec, build_env,
                                buffer_size, load_policy, save_policy, torch_device, train_policy)
 
 QUICK = {"learning_starts": 40, "batch_size": 16}
@@ -62,12 +64,18 @@ def test_saved_policy_loads_and_acts_like_the_trained_one(policy_run, env_settin
         env.close()
 
 
-def test_same_seed_trains_the_same_policy(policy_run, env_settings, resources):
-    spec, model, log, _, _ = policy_run
+def test_same_seed_trains_the_same_policy_and_saves_the_same_bytes(policy_run, env_settings, resources, tmp_path):
+    spec, model, log, _, folder = policy_run
     again, log_again, _ = train_policy(spec, env_settings, resources / "rewards15")
     assert [e["reward"] for e in log_again.episodes] == [e["reward"] for e in log.episodes]
     for a, b in zip(model.policy.state_dict().values(), again.policy.state_dict().values()):
         np.testing.assert_array_equal(a.numpy(), b.numpy())
+    saved = save_policy(again, tmp_path / spec.name, spec)
+    assert (saved / POLICY_FILE).read_bytes() == (folder / POLICY_FILE).read_bytes()
+    assert (saved / "manifest.json").read_bytes() == (folder / "manifest.json").read_bytes()
+    data = json.loads(zipfile.ZipFile(saved / POLICY_FILE).read("data"))
+    assert data["start_time"] == 0  # no save time, and every memory address in SB3's descriptions blanked:
+    assert set(re.findall(r" at (0x[0-9a-f]+)", json.dumps(data))) == {"0x0"}
 
 
 def test_sac_is_an_extra_algorithm_that_trains_saves_and_loads(env_settings, resources, tmp_path):

@@ -15,20 +15,14 @@ import pytest
 import yaml
 
 from conftest import smoke_copy
+from pepperlift.host import TIMING_DIR
 
 pytestmark = pytest.mark.scaleout
 
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}", "PYTHONUNBUFFERED": "1"}
 #: Outputs that differ between two runs of the same commit, and why (everything else must match bit for bit).
-NOT_BIT_REPRODUCIBLE = {
-    "models/classifier": "Keras writes the save time into each .keras archive",
-    "models/classifier_round2": "the same",
-    "models/reward": "the same (reward.keras; its ONNX export and test figures are compared through metrics)",
-    "models/policies": "SB3 zips record the save's system info",
-    "reports/policies": "each training's wall-clock seconds",
-}
-TIMING_KEYS = ("seconds", "per_second", "latency", "_ms")
+NOT_BIT_REPRODUCIBLE = {str(TIMING_DIR): "wall-clock seconds and the host they were measured on"}
 
 
 def sh(root: Path, *args: str, timeout: int = 3600) -> subprocess.CompletedProcess:
@@ -44,32 +38,12 @@ def reproducible(path: str) -> bool:
 
 
 def lock_hashes(root: Path) -> dict[str, dict[str, str]]:
-    """stage -> path -> md5 of every dep and out in dvc.lock that is bit-reproducible and not a metric, with
-    params and cmd."""
+    """stage -> path -> md5 of every dep and out in dvc.lock that is bit-reproducible, with params and cmd."""
     stages = yaml.safe_load((root / "dvc.lock").read_text())["stages"]
     return {name: {"cmd": entry["cmd"], "params": json.dumps(entry.get("params", {}), sort_keys=True),
                    **{item["path"]: item.get("md5") for kind in ("deps", "outs") for item in entry.get(kind, [])
-                      if reproducible(item["path"]) and not is_metric(item["path"])}}
+                      if reproducible(item["path"])}}
             for name, entry in stages.items()}
-
-
-def is_metric(path: str) -> bool:
-    """metrics/ files record seconds, so their md5 differs run to run: ``metrics()`` compares them without
-    their timing keys instead."""
-    return path == "metrics" or path.startswith("metrics/")
-
-
-def without_timings(value):
-    if isinstance(value, dict):
-        return {k: without_timings(v) for k, v in value.items() if not any(t in k for t in TIMING_KEYS)}
-    if isinstance(value, list):
-        return [without_timings(v) for v in value]
-    return value
-
-
-def metrics(root: Path) -> dict[str, object]:
-    return {str(p.relative_to(root)): without_timings(json.loads(p.read_text()))
-            for p in sorted((root / "metrics").rglob("*.json")) if reproducible(str(p.relative_to(root)))}
 
 
 def test_the_smoke_grid_through_ray_records_what_a_sequential_repro_records(tmp_path):
@@ -86,8 +60,7 @@ def test_the_smoke_grid_through_ray_records_what_a_sequential_repro_records(tmp_
     assert set(outcome["state"].values()) == {"ran"} and not outcome["errors"]
     assert "up to date" in sh(distributed, str(BIN / "dvc"), "status", "dvc.yaml").stdout
     assert "Running stage" not in sh(distributed, str(BIN / "dvc"), "repro").stdout
-    assert lock_hashes(distributed) == lock_hashes(sequential)
-    assert metrics(distributed) == metrics(sequential)
+    assert lock_hashes(distributed) == lock_hashes(sequential)  # models, archives and metrics bit for bit
     # the per-cell overhead of the distributed path: all but the stage's own `dvc repro`
     for name, stage in sorted(outcome["runs"].items()):
         s = stage["seconds"]

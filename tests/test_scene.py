@@ -28,6 +28,24 @@ def test_scene_loads_with_both_cubes_on_the_table(scene):
     assert not is_success(state, scene.grasp)
 
 
+def test_the_geometry_params_are_checked_against_is_the_simulators(scene):
+    """config's table, cube, shoulder and reach figures (what bad scene params are refused with) as measured."""
+    from pepperlift.config import ARM_REACH, CUBE_EDGE, RIGHT_SHOULDER_XY, TABLE_TOP_SIZE
+
+    low, high = (np.asarray(v) for v in scene.sim.aabb("table"))
+    np.testing.assert_allclose(high[:2] - low[:2], TABLE_TOP_SIZE, atol=1e-3)
+    cube = scene.config.cubes[0].name
+    low, high = (np.asarray(v) for v in scene.sim.aabb(cube))
+    assert CUBE_EDGE - 1e-3 <= high[2] - low[2] <= CUBE_EDGE + 1e-3  # its height at any yaw about z
+    links = scene.sim.link_indices("pepper")
+    shoulder = scene.sim.link_pose("pepper", links["RShoulder"])[0]
+    np.testing.assert_allclose(shoulder[:2], RIGHT_SHOULDER_XY, atol=2e-3)
+    # At home the arm is close to straight: its farthest finger is just inside the reach figure.
+    tips = max(float(np.linalg.norm(scene.sim.link_pose("pepper", index)[0] - shoulder))
+               for name, index in links.items() if name.startswith("RFinger"))
+    assert ARM_REACH - 0.02 <= tips <= ARM_REACH, tips
+
+
 def test_camera_frame_shape_dtype_and_content(scene):
     scene.reset(np.random.default_rng(0))
     frame = scene.render()
