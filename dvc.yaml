@@ -373,6 +373,10 @@ stages:
           cache: false
       - metrics/timing/policies/${item.algo}-${item.representation}-s${item.seed}.json:
           cache: false
+      # dvclive's summary beside the curves: declared, so that a stage run elsewhere (grid run) brings it back
+      # too, and the report's reports/policies dep is the same wherever the cells trained.
+      - reports/policies/${item.algo}-${item.representation}-s${item.seed}/metrics.json:
+          cache: false
     plots:
       - reports/policies/${item.algo}-${item.representation}-s${item.seed}/plots/metrics:
           cache: false

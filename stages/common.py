@@ -28,9 +28,15 @@ def load_params(then: Callable[[Params], Params] | None = None, path: Path = ROO
     """Parse and validate params.yaml, then ``then(params)`` (e.g. merging a lever setting);
     exit 2 with the offending keys named on failure."""
     try:
-        params = parse_params(yaml.safe_load(path.read_text()), source=path.name)
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        fail(f"{path.name}: not valid YAML ({' '.join(str(error).split())})")
+    except OSError as error:
+        fail(error)
+    try:
+        params = parse_params(raw, source=path.name)
         return then(params) if then is not None else params
-    except (ConfigError, OSError, yaml.YAMLError) as error:
+    except ConfigError as error:
         fail(error)
 
 

@@ -158,15 +158,20 @@ def test_unknown_profile_is_rejected():
         render_profile("fast", ROOT / "profiles")
 
 
-def test_stage_with_bad_params_exits_nonzero_before_writing(tmp_path, default_raw):
-    """A stage run on bad params names the key and leaves no output behind."""
+@pytest.mark.parametrize("text, named", [
+    (None, "params.yaml: demo.trials"),                           # a bad value
+    ("seed: 0\nscene: {physics_hz: 240\n", "params.yaml: not valid YAML"),  # malformed: an unclosed mapping
+    ("- 1\n- 2\n", "params.yaml: expected a mapping at the top level"),
+])
+def test_stage_with_bad_params_exits_nonzero_before_writing(tmp_path, default_raw, text, named):
+    """A stage run on bad params names the file and key and leaves no output behind."""
     for name in ("stages", "pepperlift"):
         shutil.copytree(ROOT / name, tmp_path / name, ignore=shutil.ignore_patterns("__pycache__"))
-    (tmp_path / "params.yaml").write_text(yaml.safe_dump(broken(default_raw, "demo.trials", -3)))
+    (tmp_path / "params.yaml").write_text(text or yaml.safe_dump(broken(default_raw, "demo.trials", -3)))
     result = subprocess.run([sys.executable, "stages/grasp_demo.py"], cwd=tmp_path, capture_output=True,
                             text=True, stdin=subprocess.DEVNULL, timeout=120)
     assert result.returncode == 2
-    assert "demo.trials" in result.stderr and "Traceback" not in result.stderr
+    assert named in result.stderr and "Traceback" not in result.stderr, result.stderr
     assert not (tmp_path / "reports").exists() and not (tmp_path / "metrics").exists()
 
 

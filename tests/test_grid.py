@@ -253,9 +253,12 @@ def test_two_nodes_each_run_cells_in_their_own_workspace_folders(tmp_path):
 def first_attempt_pid(marks: Path, timeout: float = 300) -> int:
     """The process id of b1's first attempt (the toy's kill checks make it sleep for 120 s), once it has started."""
     deadline = time.monotonic() + timeout
-    while not (marks / "b1").exists() and time.monotonic() < deadline:
+    while time.monotonic() < deadline:  # the file can exist before its pid is written: wait for the pid
+        written = (marks / "b1").read_text().split() if (marks / "b1").exists() else []
+        if written:
+            return int(written[0])
         time.sleep(0.2)
-    return int((marks / "b1").read_text().split()[0])
+    raise AssertionError(f"b1's first attempt wrote no pid to {marks / 'b1'} in {timeout} s")
 
 
 def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
@@ -371,21 +374,25 @@ def test_bad_input_is_refused_before_anything_runs(tmp_path):
     root = make_project(tmp_path / "toy")
     with pytest.raises(grid.GridError, match="--remote: no DVC remote named 'nowhere'"):
         grid.run(root, remote="nowhere")
-    start = time.monotonic()
     with pytest.raises(grid.GridError, match="--address: cannot reach the Ray cluster at 127.0.0.1:9"):
-        grid.run(root, address="127.0.0.1:9")
-    assert time.monotonic() - start < 30
+        grid.run(root, address="127.0.0.1:9")  # nothing listens there: refused at once
     with pytest.raises(grid.GridError, match="--dvcfile: no other/dvc.yaml"):
         grid.run(root, dvcfile="other/dvc.yaml")
     assert not ray.is_initialized() and not (root / "dvc.lock").exists()
     assert not (root / grid.LOCAL_REMOTE).exists() and not (root / ".dvc" / "config.local").exists()
-    start = time.monotonic()
-    cli = subprocess.run([sys.executable, "-m", "pepperlift.grid", "run", "--address", "10.255.255.1:6379"],
-                         cwd=root, env=ENV, capture_output=True, text=True, timeout=60)
+    # A port that takes the connection and never answers, as a hung head node would (on loopback: a test sends
+    # nothing off this machine). The connect probe gives up after grid.CONNECT_TIMEOUT_S; the subprocess
+    # timeout fails the check if it ever waits on Ray's own, much longer, retries.
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(8)
+        address = "127.0.0.1:%d" % silent.getsockname()[1]
+        cli = subprocess.run([sys.executable, "-m", "pepperlift.grid", "run", "--address", address],
+                             cwd=root, env=ENV, capture_output=True, text=True,
+                             timeout=grid.CONNECT_TIMEOUT_S + 45)
     assert cli.returncode == 2, cli.stderr
-    assert re.search(r"error: --address: (cannot reach the|no) Ray cluster .*10\.255\.255\.1:6379", cli.stderr), \
-        cli.stderr
-    assert time.monotonic() - start < 30
+    assert re.search(rf"error: --address: (no Ray cluster answered at {address} within {grid.CONNECT_TIMEOUT_S} s"
+                     rf"|cannot reach the Ray cluster at {address})", cli.stderr), cli.stderr
     shutil.rmtree(root)
 
 

@@ -24,7 +24,7 @@ def test_mined_frames_are_the_ones_scored_above_the_threshold_and_read_like_a_ca
     params = _mining_params(smoke_params, episodes=2, steps=4, min_probability=1e-4, workers=1)
     summary = mine_shard(params, model_path, 0, tmp_path / "mined" / "session_00")
     records = read_index(tmp_path / "mined" / "session_00")
-    assert summary["frames_kept"] == len(records)
+    assert records and summary["frames_kept"] == len(records)  # something was mined, or the checks below check nothing
     assert summary["negative"] + summary["positive"] == len(records)
     assert {r["episode"] for r in records} <= {0, 1} and all(0 <= r["step"] < 4 for r in records)
     score = KerasScorer(model_path, SIZE)
@@ -33,9 +33,8 @@ def test_mined_frames_are_the_ones_scored_above_the_threshold_and_read_like_a_ca
         assert abs(score(image) - record["round1_probability"]) < 1e-5
         assert record["round1_probability"] >= 1e-4
         assert record["file"].startswith("success/" if record["label"] else "failure/")
-    if records:
-        split = load_split(tmp_path / "mined", [0], SOURCE, SIZE)
-        assert split.labels.tolist() == [r["label"] for r in records]
+    split = load_split(tmp_path / "mined", [0], SOURCE, SIZE)
+    assert split.labels.tolist() == [r["label"] for r in records]
 
 
 def test_mining_does_not_depend_on_how_many_workers_share_the_episodes(smoke_params, trained, tmp_path):

@@ -62,6 +62,19 @@ def _env_workers(pid: int) -> list[str]:
     return result.stdout.split()
 
 
+def _alive(pids: list[str]) -> list[str]:
+    """Those of ``pids`` that are still running (zombies count as gone)."""
+    import psutil
+
+    def running(pid: str) -> bool:
+        try:
+            return psutil.Process(int(pid)).status() != psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return False
+
+    return [pid for pid in pids if running(pid)]
+
+
 STAGE = f"train_policy@{CELL[:-3]}-0"
 
 
@@ -75,19 +88,27 @@ def test_interrupted_training_leaves_nothing_and_reruns(own_repo, signum):
     process = subprocess.Popen([sys.executable, "stages/train_policy.py", *CELL_ARGS], cwd=root, env=ENV,
                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                start_new_session=True, preexec_fn=default_signals)
+    # Training is under way once the envs are up and dvclive has logged a first finished episode in the
+    # cell's staging folder (its curves go there until the stage ends).
     deadline = time.time() + 180
-    while len(_env_workers(process.pid)) < 2 and time.time() < deadline:
+    while time.time() < deadline and not (len(_env_workers(process.pid)) >= 2 and any(
+            (root / "reports" / "policies").glob(f".{CELL}.*/plots/metrics/**/*.tsv"))):
         time.sleep(0.2)
-    time.sleep(2)  # the subprocess envs are up: training is under way
     assert process.poll() is None, "training ended before it could be interrupted"
+    workers = _env_workers(process.pid)
+    assert len(workers) >= 2, "the envs did not start"
     os.killpg(process.pid, signum) if signum == signal.SIGINT else os.kill(process.pid, signum)
     output = process.communicate(timeout=120)[0].decode()
     assert process.returncode != 0, output[-2000:]
     assert not any(path.exists() for path in _cell_outputs(root)), output[-2000:]
     assert not list((root / "reports" / "policies").glob(".*")) and not list((root / "models" / "policies").glob(".*"))
     assert files(root) == _without_cell(root, before), output[-2000:]
-    time.sleep(1)
-    assert _env_workers(process.pid) == []
+    # The env processes exit with the stage (their pipe closes). Asked by pid: once the stage is gone, its
+    # orphans would no longer be its children.
+    deadline = time.time() + 30
+    while _alive(workers) and time.time() < deadline:
+        time.sleep(0.2)
+    assert _alive(workers) == []
     if signum != signal.SIGINT:
         assert _would_rerun_the_cell(root)
         return

@@ -145,6 +145,10 @@ def test_built_env_keeps_numpy_blas_to_one_thread_and_leaves_torch_alone(env_set
     import torch
     from threadpoolctl import threadpool_info
 
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(2, user_api="blas")  # as a process starts without the tests' one-thread variables
+    assert {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"} == {2}
     torch_threads = torch.get_num_threads()
     build_env(env_settings, "pca50", resources / "pca50").close()
     blas = [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
