@@ -345,6 +345,7 @@ stages:
       - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
+      - pepperlift/stats.py
       - pepperlift/task.py
       - pepperlift/timing.py
       - pepperlift/assets
@@ -412,7 +413,6 @@ stages:
       - pepperlift/joints.py
       - pepperlift/meshes.py
       - pepperlift/numerics.py
-      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/representations.py
@@ -420,6 +420,7 @@ stages:
       - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
+      - pepperlift/stats.py
       - pepperlift/task.py
       - pepperlift/timing.py
       - pepperlift/assets
@@ -484,7 +485,6 @@ stages:
       - pepperlift/joints.py
       - pepperlift/meshes.py
       - pepperlift/numerics.py
-      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/report.py
@@ -494,6 +494,7 @@ stages:
       - pepperlift/scene.py
       - pepperlift/sheets.py
       - pepperlift/sim.py
+      - pepperlift/stats.py
       - pepperlift/task.py
       - pepperlift/timing.py
       - pepperlift/assets
@@ -540,7 +541,6 @@ stages:
       - pepperlift/joints.py
       - pepperlift/meshes.py
       - pepperlift/numerics.py
-      - pepperlift/numerics.py
       - pepperlift/pca.py
       - pepperlift/policy.py
       - pepperlift/report.py
@@ -550,6 +550,7 @@ stages:
       - pepperlift/scene.py
       - pepperlift/sheets.py
       - pepperlift/sim.py
+      - pepperlift/stats.py
       - pepperlift/task.py
       - pepperlift/timing.py
       - pepperlift/assets

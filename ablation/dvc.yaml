@@ -36,6 +36,7 @@ stages:
       - pepperlift/robot.py
       - pepperlift/scene.py
       - pepperlift/sim.py
+      - pepperlift/stats.py
       - pepperlift/task.py
       - pepperlift/timing.py
       - pepperlift/assets
@@ -104,6 +105,7 @@ stages:
       - pepperlift/scene.py
       - pepperlift/sheets.py
       - pepperlift/sim.py
+      - pepperlift/stats.py
       - pepperlift/task.py
       - pepperlift/timing.py
       - pepperlift/assets
@@ -146,6 +148,7 @@ stages:
       - pepperlift/numerics.py
       - pepperlift/report.py
       - pepperlift/sheets.py
+      - pepperlift/stats.py
       - metrics/ablation
       - metrics/ablation_revalidation
       - models/reward

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from pepperlift.io import csv_bytes
+from pepperlift.stats import wilson_interval
 
 
 @dataclass
@@ -134,16 +135,6 @@ def success_rates(predicted, gt) -> dict[str, float]:
     predicted, gt = np.asarray(predicted, dtype=bool), np.asarray(gt, dtype=bool)
     return {"predicted_success_rate": mean(predicted), "gt_success_rate": mean(gt),
             "disagreement_rate": mean(predicted != gt)}
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """The 95 % Wilson score interval of a binomial proportion ``successes / n``."""
-    if n < 1 or not 0 <= successes <= n:
-        raise ValueError(f"need 0 <= successes <= n and n >= 1, got {successes} of {n}")
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
 
 
 def episodes_csv(episodes: list[Episode]) -> bytes:

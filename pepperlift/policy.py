@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,6 +44,9 @@ ALGORITHMS = {"ddpg": "DDPG", "td3": "TD3", "sac": "SAC"}
 PAPER_TIMESTEPS = 10_000
 SB3_DEFAULT_BUFFER = 1_000_000
 POLICY_FILE = "policy.zip"
+#: Beside it in a cell trained from demonstrations: the same model right after the demonstrations' pre-training,
+#: before any RL step (the behaviour-cloning-only control, scored on the same test episodes).
+CLONED_FILE = "cloned.zip"
 #: The keys of :func:`train_policy`'s summary that are wall-clock figures: the training stages write them to
 #: the cell's timing file (:func:`pepperlift.host.write_timing`), not to its result.
 TIMING_KEYS = ("train_seconds", "seconds_per_step")
@@ -304,10 +308,12 @@ def _callback(log: EpisodeLog, live, progress: Callable[[int, int], None] | None
 
 
 def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
-                 progress: Callable[[int, int], None] | None = None):
+                 progress: Callable[[int, int], None] | None = None, on_cloned: Callable | None = None):
     """Train one cell; return (model, EpisodeLog, summary dict).
 
-    ``progress(timesteps, episodes)`` is called every 20 finished episodes.
+    ``progress(timesteps, episodes)`` is called every 20 finished episodes; ``on_cloned(model)`` once the
+    demonstrations are learned, before the first RL step (cells with demonstrations only): the control that
+    tells what RL adds (:func:`policy_zip` keeps it).
     """
     import torch
 
@@ -335,6 +341,8 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         log = EpisodeLog(spec.n_envs, settings.env.success_threshold)
         start = time.perf_counter()
         demonstrated = _learn_from_demonstrations(model, env, spec) if spec.uses_demonstrations else None
+        if demonstrated and on_cloned is not None:
+            on_cloned(model)
         offset = demonstrated["steps"] if demonstrated else 0
         if spec.timesteps - offset < 1:
             raise ValueError(f"{spec.name}: the demonstrations took {offset} of the {spec.timesteps} training "
@@ -506,28 +514,38 @@ def _canonical_sb3_entry(name: str, data: bytes) -> bytes:
     return data
 
 
-def save_policy(model, out_dir: Path, spec: TrainSpec, extra_files: dict[str, bytes] | None = None) -> Path:
-    """Write ``policy.zip`` (+ extra files) and a sha256 manifest into ``out_dir``, atomically. The zip depends on
-    the policy only (no save time or memory addresses: :func:`_canonical_sb3_entry`), so a rerun that trains
-    the same weights writes the same bytes."""
+def policy_zip(model) -> bytes:
+    """The SB3 zip of ``model`` as it is now, canonical: it depends on the policy only (no save time or memory
+    addresses: :func:`_canonical_sb3_entry`), so a rerun that trains the same weights writes the same bytes."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / POLICY_FILE
+        model.save(path)
+        return canonical_zip(path, _canonical_sb3_entry).read_bytes()
+
+
+def save_policy(model, out_dir: Path, spec: TrainSpec, extra_files: dict[str, bytes] | None = None,
+                cloned: bytes | None = None) -> Path:
+    """Write ``policy.zip`` (:func:`policy_zip`), ``cloned.zip`` when ``cloned`` is given (the model after its
+    demonstrations, :data:`CLONED_FILE`), the extra files and a sha256 manifest into ``out_dir``, atomically."""
+    files = {POLICY_FILE: policy_zip(model), **({CLONED_FILE: cloned} if cloned is not None else {}),
+             **(extra_files or {})}
     with staged_folder(out_dir) as staging:
-        model.save(staging / POLICY_FILE)
-        canonical_zip(staging / POLICY_FILE, _canonical_sb3_entry)
-        for name, data in (extra_files or {}).items():
+        for name, data in files.items():
             (staging / name).write_bytes(data)
-        write_manifest(staging, [POLICY_FILE, *(extra_files or {})], algorithm=spec.algorithm,
+        write_manifest(staging, list(files), algorithm=spec.algorithm,
                        representation=spec.representation, seed=spec.seed, timesteps=spec.timesteps)
     return Path(out_dir)
 
 
-def load_policy(folder: Path, env=None):
-    """Load a policy saved by :func:`save_policy`, after checking its sha256 (SB3 zips hold pickles)."""
+def load_policy(folder: Path, env=None, file: str = POLICY_FILE):
+    """Load a policy saved by :func:`save_policy` (``file``: :data:`POLICY_FILE`, or :data:`CLONED_FILE` for the
+    model after its demonstrations), after checking its sha256 (SB3 zips hold pickles)."""
     folder = Path(folder)
     manifest = read_manifest(folder, PolicyError)
     algorithm = manifest.get("algorithm")
     if algorithm not in ALGORITHMS:
         raise PolicyError(f"{folder}: manifest names unknown algorithm {algorithm!r}")
-    path = verified_file(folder, POLICY_FILE, PolicyError)
+    path = verified_file(folder, file, PolicyError)
     try:
         return algorithm_class(algorithm).load(path, env=env, device="cpu"), manifest
     except Exception as error:  # SB3/zipfile/torch raise many kinds

@@ -11,6 +11,7 @@ from PIL import Image
 
 from pepperlift.io import atomic_write_bytes, csv_bytes
 from pepperlift.sheets import SUCCESS_COLOUR, captioned_grid
+from pepperlift.stats import wilson_interval
 
 #: The paper's Table 1 ("Best policy learning results", best of five runs):
 #: representation -> algorithm -> (Avg. Reward, Avg. Task Success %).
@@ -48,8 +49,27 @@ def seed_runs(records: list[dict], field: str, value: str, algorithm: str) -> li
     return runs
 
 
+def pooled(summaries: list[dict]) -> dict:
+    """GT success over every test episode of ``summaries`` (one per seed), with its 95 % Wilson interval."""
+    successes = sum(round(s["gt_success_rate"] * s["episodes"]) for s in summaries)
+    episodes = sum(s["episodes"] for s in summaries)
+    low, high = wilson_interval(successes, episodes)
+    return {"gt_success_rate": round(successes / episodes, 6), "gt_success_ci95": [round(low, 6), round(high, 6)],
+            "episodes": episodes, "seeds": len(summaries)}
+
+
+def controls(runs: list[dict]) -> dict:
+    """What the cell's policies lift (``full``) beside the same models right after their demonstrations, before
+    any RL step (``bc_only``, where every seed was trained from demonstrations), each pooled over the seeds' test
+    episodes (the very same episodes for both)."""
+    out = {"full": pooled(runs)}
+    if all("bc_only" in run for run in runs):
+        out["bc_only"] = pooled([run["bc_only"] for run in runs])
+    return out
+
+
 def aggregate(evaluations: list[dict], algorithms, representations) -> dict:
-    """Per (representation, algorithm): mean/std over seeds, the best run, the paper's figures."""
+    """Per (representation, algorithm): mean/std over seeds, the best run, the controls, the paper's figures."""
     cells = {}
     for rep in representations:
         for algo in algorithms:
@@ -66,8 +86,16 @@ def aggregate(evaluations: list[dict], algorithms, representations) -> dict:
                 "best": {"seed": best["seed"], **{figure: best[figure] for figure in FIGURES},
                          "gt_success_ci95": best["gt_success_ci95"]},
                 "paper": ({"avg_reward": paper[0], "avg_task_success_pct": paper[1]} if paper else None),
+                "controls": controls(runs),
             }
     return cells
+
+
+def _pooled_text(pooled_figures: dict | None) -> str:
+    if pooled_figures is None:
+        return "–"
+    low, high = pooled_figures["gt_success_ci95"]
+    return f"{_fmt(pooled_figures['gt_success_rate'])} [{_fmt(low)}, {_fmt(high)}] of {pooled_figures['episodes']}"
 
 
 def _fmt(value: float) -> str:
@@ -84,7 +112,7 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
     for algo in algorithms:
         name = algo.upper()
         header += [f"{name} avg. reward", f"{name} paper", f"{name} avg. task success %", f"{name} paper",
-                   f"{name} GT success rate"]
+                   f"{name} GT success rate", f"{name} GT, all seeds: full / cloning only"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for rep in representations:
         row = [PAPER_LABELS.get(rep, rep)]
@@ -102,6 +130,7 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
                            f"{_fmt(stats['std'])}){mark}")
                 if figure in ("avg_reward", "avg_task_success_pct"):
                     row.append(_fmt(paper[figure]) if figure in paper else "–")
+            row.append(" / ".join(_pooled_text(cell["controls"].get(name)) for name in ("full", "bc_only")))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 
@@ -247,7 +276,10 @@ def results_markdown(params, cells: dict, filmed: dict, reward_model: dict, pape
         "Avg. reward = mean episode sum of the reward model's success probabilities. Avg. task success (%) = 100 x "
         "mean predicted success probability at each episode's last step (our reading of the paper's metric). "
         "GT success rate = fraction of test episodes in which the simulator's ground truth (cube held and lifted) "
-        "held, with the best run's 95 % Wilson interval in brackets. "
+        "held, with the best run's 95 % Wilson interval in brackets. GT, all seeds: full / cloning only = GT success "
+        "over every seed's test episodes of the trained policies, and of the same models right after their "
+        "scripted demonstrations, before any RL step (the same episodes; – where no demonstrations), with the 95 % "
+        "Wilson interval: what RL adds over behaviour cloning. "
         f"Test episodes per policy: at least {dict(params.evaluation.min_episodes)}.",
         "",
         table_markdown(cells, cfg.algorithms, cfg.representations),

@@ -61,7 +61,10 @@ def load_keras(path: Path):
     import keras
 
     check_keras_file(path)
-    return keras.saving.load_model(path, safe_mode=True, compile=False)
+    try:
+        return keras.saving.load_model(path, safe_mode=True, compile=False)
+    except Exception as error:  # Keras, h5py and zipfile raise many kinds for a damaged archive
+        raise RewardModelError(f"{path}: Keras cannot load it ({type(error).__name__}: {error})") from None
 
 
 def canonicalise_onnx(path: Path) -> None:

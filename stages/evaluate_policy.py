@@ -1,6 +1,8 @@
 """Stage evaluate_policy (a DVC matrix cell): test one trained policy with deterministic actions.
 
-Writes metrics/eval/<cell>.json (the Table 1 figures, ground truth beside them) and
+Writes metrics/eval/<cell>.json (the Table 1 figures, ground truth beside them; for a cell trained from
+demonstrations also ``bc_only``, the same figures of its model right after them, before any RL step, on the same
+test episodes) and
 reports/eval/<cell>.csv (one row per test episode, for dvc plots); its seconds and host in
 metrics/timing/eval/<cell>.json.
 """
@@ -15,7 +17,7 @@ from pepperlift.env import EnvSettings
 from pepperlift.evaluation import episodes_csv, evaluate, summarize
 from pepperlift.host import write_timing
 from pepperlift.io import atomic_write_bytes, write_json
-from pepperlift.policy import grid_cell, grid_params, load_trained_cell
+from pepperlift.policy import CLONED_FILE, grid_cell, grid_params, load_policy, load_trained_cell
 
 
 def main() -> None:
@@ -28,14 +30,21 @@ def main() -> None:
     except ArtifactError as error:
         fail(error)
     start = time.perf_counter()
+    controls = {}
     try:
         episodes = evaluate(model, env, params.evaluation.timesteps, params.evaluation.seed,
                             params.evaluation.min_episodes[spec.representation])
+        if CLONED_FILE in manifest["files"]:  # the behaviour-cloning-only control, on the very same episodes
+            cloned, _ = load_policy(ROOT / "models" / "policies" / spec.name, file=CLONED_FILE)
+            controls["bc_only"] = summarize(evaluate(cloned, env, 1, params.evaluation.seed, len(episodes)))
+    except ArtifactError as error:
+        fail(error)
     finally:
         env.close()
     summary = {"cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation,
                "seed": spec.seed, "train_timesteps": manifest["timesteps"],
-               "paper_protocol": not spec.deviations(), "deviations": spec.deviations(), **summarize(episodes)}
+               "paper_protocol": not spec.deviations(), "deviations": spec.deviations(), **summarize(episodes),
+               **controls}
     atomic_write_bytes(ROOT / "reports" / "eval" / f"{spec.name}.csv", episodes_csv(episodes))
     write_json(ROOT / "metrics" / "eval" / f"{spec.name}.json", summary)
     write_timing(ROOT, f"eval/{spec.name}", {"seconds": round(time.perf_counter() - start, 1)})

@@ -30,7 +30,10 @@ def main() -> None:
     names = list(runs)
     round2 = json.loads((ROOT / "metrics" / "classifier_round2.json").read_text())
     best, mined = round2["config"]["name"], round2["mined_frames"]
-    model = load_keras(ROOT / "models" / "classifier_round2" / "model.keras")
+    try:
+        model = load_keras(ROOT / "models" / "classifier_round2" / "model.keras")
+    except RewardModelError as error:
+        fail(error)
     size = (cfg.width, cfg.height)
     try:
         test = load_split(ROOT / "data" / "capture", cfg.test_sessions, (params.camera.width, params.camera.height),

@@ -1,6 +1,7 @@
 """Stage train_policy (a DVC matrix cell): train one algorithm x representation x seed policy.
 
-Writes models/policies/<cell>/ (policy.zip + sha256 manifest + episodes.csv),
+Writes models/policies/<cell>/ (policy.zip, and cloned.zip for a cell with demonstrations: the model after them,
+before any RL step; sha256 manifest; episodes.csv),
 metrics/policies/<cell>.json (budget, protocol deviations, training success),
 metrics/timing/policies/<cell>.json (its seconds and host) and reports/policies/<cell>/ (dvclive training curves).
 """
@@ -13,7 +14,7 @@ from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_cell
 from pepperlift.env import EnvSettings
 from pepperlift.host import timing_file, write_timing
 from pepperlift.io import staged_folder, write_json
-from pepperlift.policy import TIMING_KEYS, grid_cell, grid_params, save_policy, train_policy
+from pepperlift.policy import TIMING_KEYS, grid_cell, grid_params, policy_zip, save_policy, train_policy
 
 
 def main() -> None:
@@ -29,13 +30,16 @@ def main() -> None:
     from dvclive import Live
 
     timing = timing_file(ROOT, f"policies/{spec.name}")
+    cloned = {}
     with all_or_nothing([model_dir, live_dir], [metrics, timing]):
         with staged_folder(live_dir) as staging:
             with Live(dir=str(staging), save_dvc_exp=False, dvcyaml=None, report=None) as live:
                 model, log, summary = train_policy(spec, settings, resource, live,
                                                    progress=lambda steps, episodes: print(
-                                                       f"{spec.name}: {steps} steps, {episodes} episodes", flush=True))
-            save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
+                                                       f"{spec.name}: {steps} steps, {episodes} episodes", flush=True),
+                                                   on_cloned=lambda cloned_model: cloned.update(
+                                                       zip=policy_zip(cloned_model)))
+            save_policy(model, model_dir, spec, {"episodes.csv": log.csv()}, cloned=cloned.get("zip"))
         write_json(metrics, {key: value for key, value in summary.items() if key not in TIMING_KEYS})
         write_timing(ROOT, f"policies/{spec.name}", {key: summary[key] for key in TIMING_KEYS})
     print(f"{spec.name}: {summary['timesteps']} steps in {summary['train_seconds']} s, "

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from pepperlift.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, noisy_commands, pretrain
 from pepperlift.env import make
 from pepperlift.evaluation import OpenLoopPolicy
-from pepperlift.policy import POLICY_FILE, TrainSpec, load_policy, make_vec_env, save_policy, train_policy
+from pepperlift.policy import (CLONED_FILE, POLICY_FILE, TrainSpec, load_policy, make_vec_env, policy_zip,
+                               save_policy, train_policy)
 from pepperlift.representations import wrap
 from test_levers import _settings  # one copy of the env-settings override helper
 
@@ -120,8 +122,23 @@ def test_training_with_demonstrations_counts_them_and_saves_a_plain_policy(env_s
     settings = _settings(env_settings, env={"success_threshold": 1e-12})
     spec = TrainSpec("td3", "rewards15", 2, 40, {"learning_starts": 10, "batch_size": 8}, n_envs=1,
                      demonstrations=DEMOS, demo_cycle=((0.5, -0.5, 0.25, -0.25),))
-    model, log, summary = train_policy(spec, settings, resources / "rewards15")
+    cloned = {}
+
+    def keep(after_demonstrations):
+        cloned["actor"] = {k: v.clone() for k, v in after_demonstrations.actor.state_dict().items()}
+        cloned["steps"] = after_demonstrations.num_timesteps
+        cloned["zip"] = policy_zip(after_demonstrations)
+
+    model, log, summary = train_policy(spec, settings, resources / "rewards15", on_cloned=keep)
     assert type(model).__name__ == "TD3WithBC" and model.bc_weight == 1.0
+    # The control: the model after the demonstrations and before any RL step, saved beside the trained one.
+    assert cloned["steps"] == 0 and model._n_updates > 0
+    folder = save_policy(model, tmp_path / "with_clone", spec, cloned=cloned["zip"])
+    control, manifest = load_policy(folder, file=CLONED_FILE)
+    assert set(manifest["files"]) == {POLICY_FILE, CLONED_FILE}
+    for name, value in control.actor.state_dict().items():
+        assert torch.equal(value, cloned["actor"][name])
+    assert not all(torch.equal(v, model.actor.state_dict()[k]) for k, v in cloned["actor"].items())  # RL moved it
     assert summary["demonstrations"]["steps"] == 2 and summary["demonstrations"]["cloned_pairs"] == 2
     assert summary["timesteps"] == 40 and model.num_timesteps == 38
     assert log.episodes[0]["timesteps"] == 3  # the first learned episode comes after the 2 demonstration steps

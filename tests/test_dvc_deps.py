@@ -77,3 +77,10 @@ def test_no_stage_depends_on_code_it_does_not_import(pipeline, name):
 def test_an_extra_dep_is_found():
     stage = stages("dvc.yaml")["report"]
     assert extra_deps({**stage, "deps": [*stage["deps"], "pepperlift/grid.py"]}) == ["pepperlift/grid.py"]
+
+
+@pytest.mark.parametrize("pipeline", PIPELINES)
+def test_no_stage_lists_a_dep_twice(pipeline):
+    for name, stage in stages(pipeline).items():
+        deps = [str(dep) for dep in stage.get("deps", [])]
+        assert len(deps) == len(set(deps)), f"{pipeline}: stage {name} lists {sorted({d for d in deps if deps.count(d) > 1})} twice"

@@ -27,7 +27,7 @@ def test_no_import_circle():
     assert cycles(PACKAGE + STAGES) == []
 
 
-@pytest.mark.parametrize("module", ["joints", "io", "dataset", "numerics"])
+@pytest.mark.parametrize("module", ["joints", "io", "dataset", "numerics", "stats"])
 def test_leaf_modules_import_nothing_of_the_package(module):
     assert _names(direct_imports(ROOT / "pepperlift" / f"{module}.py")) == set()
 

@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline_helpers import (CELL_ARGS, dvc, edit_params, files, ran, run, run_cache_entries, snapshot,
+from conftest import ROOT
+from pipeline_helpers import (CELL, CELL_ARGS, dvc, edit_params, files, ran, run, run_cache_entries, snapshot,
                               stage_names, tree_hashes, up_to_date)
 
 
@@ -210,6 +211,26 @@ def test_bad_params_through_dvc_change_no_lock_and_no_run_cache(own_repo):
     assert result.returncode != 0 and "params.yaml: policy.n_envs" in result.stdout + result.stderr
     assert (root / "dvc.lock").read_bytes() == lock and run_cache_entries(root) == runs
     assert set(after) <= set(before) and all(before[name] == digest for name, digest in after.items())
+
+
+def test_a_cell_trained_from_demonstrations_is_scored_beside_its_cloned_model(own_repo):
+    """With a lever setting that learns from demonstrations (the default profile's), a cell saves its model as it
+    was right after them, before any RL step, beside the trained one, and its evaluation scores both on the
+    same test episodes: the cloning-only control of the report's controls."""
+    from pepperlift.policy import CLONED_FILE
+
+    root = own_repo
+    edit_params(root, "policy.setting", yaml.safe_load((ROOT / "params.yaml").read_text())["policy"]["setting"])
+    # The smoke reward model ends no scripted grasp (its few images teach it little): with a threshold this low
+    # every episode ends on predicted success at once, and the plumbing is what is checked here.
+    edit_params(root, "env.success_threshold", 1e-12)
+    run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, timeout=900)
+    run(root, sys.executable, "stages/evaluate_policy.py", *CELL_ARGS, timeout=900)
+    manifest = json.loads((root / "models" / "policies" / CELL / "manifest.json").read_text())
+    assert CLONED_FILE in manifest["files"]
+    summary = json.loads((root / "metrics" / "eval" / f"{CELL}.json").read_text())
+    assert summary["bc_only"]["episodes"] == summary["episodes"] >= 2
+    assert 0 <= summary["bc_only"]["gt_success_rate"] <= 1 and "bc_only" not in summary["bc_only"]
 
 
 def lock_outs(root: Path) -> dict[str, str]:

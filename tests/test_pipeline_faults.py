@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -170,6 +171,28 @@ def test_damaged_reward_model_is_a_clear_error_without_outputs(own_repo, damage)
     result = run(root, sys.executable, "stages/train_policy.py", *CELL_ARGS, check=False, timeout=300)
     assert result.returncode == 2 and "reward.onnx: sha256" in result.stderr, result.stderr[-2000:]
     assert not any(path.exists() for path in _cell_outputs(root))
+
+
+@pytest.mark.parametrize("damage", ["truncate", "weights"])
+def test_a_damaged_round2_classifier_is_a_clear_error_before_the_export(own_repo, damage):
+    """export_reward on a truncated archive, or on one whose weights file is damaged inside a valid zip: exit 2
+    naming the file, and no reward model, metrics or report written."""
+    root = own_repo
+    path = root / "models" / "classifier_round2" / "model.keras"
+    if damage == "truncate":
+        _damage(path)
+    else:
+        with zipfile.ZipFile(path) as archive:
+            entries = {name: archive.read(name) for name in archive.namelist()}
+        entries["model.weights.h5"] = entries["model.weights.h5"][:4096]
+        with zipfile.ZipFile(path, "w") as archive:
+            for name, data in entries.items():
+                archive.writestr(name, data)
+    before = files(root)
+    result = run(root, sys.executable, "stages/export_reward.py", check=False, timeout=300)
+    assert result.returncode == 2 and "classifier_round2/model.keras" in result.stderr, result.stderr[-2000:]
+    assert "Traceback" not in result.stderr
+    assert files(root) == before
 
 
 def test_truncated_image_is_a_clear_error_listing_the_file(own_repo):

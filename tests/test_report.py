@@ -7,6 +7,7 @@ import pytest
 import numpy as np
 
 from pepperlift.report import aggregate, best_run, film_seeds, filmstrip, table_markdown, training_curve
+from pepperlift.stats import wilson_interval
 
 
 def _evaluation(seed: int, gt: float, task: float, reward: float, representation: str = "rewards15") -> dict:
@@ -30,6 +31,21 @@ def test_aggregate_gives_mean_std_over_seeds_the_best_run_and_the_paper():
     assert cell["deviations"] == ["note 0", "note 1"] and cell["paper_protocol"] is False
     assert "0.880 [0.830, 0.930] (0.857 ± 0.021) †" in table_markdown(
         {"td3-rewards15": cell}, ["td3"], ["rewards15"])
+
+
+def test_the_controls_pool_every_seeds_test_episodes_with_the_cloned_actors_on_the_same_ones():
+    runs = [{**_evaluation(seed, gt, 80.0, 1.0), "bc_only": {"episodes": 100, "gt_success_rate": bc}}
+            for seed, gt, bc in ((0, 0.96, 0.90), (1, 0.94, 0.97))]
+    cell = aggregate(runs, ["td3"], ["rewards15"])["td3-rewards15"]
+    full, cloned = cell["controls"]["full"], cell["controls"]["bc_only"]
+    assert (full["gt_success_rate"], full["episodes"], full["seeds"]) == (0.95, 200, 2)  # 190 of 200
+    assert (cloned["gt_success_rate"], cloned["episodes"]) == (0.935, 200)                # 187 of 200
+    assert full["gt_success_ci95"] == [pytest.approx(v, abs=1e-6) for v in wilson_interval(190, 200)]
+    assert "0.950 [0.910, 0.973] of 200 / 0.935 [0.892, 0.962] of 200" in table_markdown(
+        {"td3-rewards15": cell}, ["td3"], ["rewards15"])
+    plain = aggregate([_evaluation(0, 0.5, 50.0, 1.0)], ["td3"], ["rewards15"])["td3-rewards15"]
+    assert set(plain["controls"]) == {"full"}  # no demonstrations, no cloning-only control
+    assert "of 100 / –" in table_markdown({"td3-rewards15": plain}, ["td3"], ["rewards15"])
 
 
 def test_best_run_breaks_ties_on_task_success_then_reward_then_the_lowest_seed():
