@@ -82,9 +82,9 @@ def write_png(path: str | Path, image: np.ndarray | Image.Image) -> Path:
 FIXED_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 
-def canonical_zip(path: str | Path, edit: Callable[[str, bytes], bytes | None] | None = None) -> Path:
+def canonical_zip(path: str | Path, edit: Callable[[str, bytes], bytes] | None = None) -> Path:
     """Rewrite the zip archive ``path`` in place (atomically) with :data:`FIXED_ZIP_TIME` on every entry and
-    each entry's bytes passed through ``edit(name, data)`` (``None`` drops the entry); order, compression and
+    each entry's bytes passed through ``edit(name, data)``; order, compression and
     permissions stay. Libraries stamp their save time into archives (Keras, Stable-Baselines3): after this,
     two saves of the same content are byte-identical, so DVC sees no new output."""
     path = Path(path)
@@ -94,8 +94,6 @@ def canonical_zip(path: str | Path, edit: Callable[[str, bytes], bytes | None] |
     with zipfile.ZipFile(buffer, "w") as archive:
         for info, data in entries:
             data = edit(info.filename, data) if edit is not None else data
-            if data is None:
-                continue
             fixed = zipfile.ZipInfo(info.filename, date_time=FIXED_ZIP_TIME)
             fixed.compress_type, fixed.external_attr = info.compress_type, info.external_attr
             archive.writestr(fixed, data)
