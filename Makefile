@@ -26,7 +26,7 @@ $(STAMP): requirements.txt requirements.lock pyproject.toml
 	touch $@
 
 meshes: venv
-	QIBULLET_ACCEPT_LICENSE=1 $(PY) -m pepperlift.meshes install
+	QIBULLET_ACCEPT_LICENSE=1 $(PY) -m pepperlift.sim.meshes install
 
 # Stage commands call `python`: put the venv first on PATH so they run inside it.
 repro: setup

@@ -2,7 +2,7 @@
 # pepperlift/ and stages/ that the script imports, directly or not (tests/test_dvc_deps.py derives that
 # list from the imports and fails when a dep is missing).
 # Small results (metrics/, reports/) are cache: false and committed to git; big ones live in the DVC cache.
-# Wall-clock figures and the host they were measured on go to metrics/timing/ (pepperlift.host.TIMING_DIR), the
+# Wall-clock figures and the host they were measured on go to metrics/timing/ (pepperlift.core.host.TIMING_DIR), the
 # only outputs that change on a rerun of the same inputs.
 stages:
   grasp_demo:
@@ -10,20 +10,23 @@ stages:
     deps:
       - stages/grasp_demo.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/config.py
-      - pepperlift/demo.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sheets.py
-      - pepperlift/sim.py
-      - pepperlift/task.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/sheets.py
+      - pepperlift/sim/demo.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
     params:
       - seed
       - scene
@@ -46,22 +49,25 @@ stages:
     deps:
       - stages/capture.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/capture.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demo.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sheets.py
-      - pepperlift/sim.py
-      - pepperlift/task.py
-      - pepperlift/assets
+      - pepperlift/capture/sessions.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/sheets.py
+      - pepperlift/sim/demo.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
     params:
       - seed
       - scene
@@ -87,14 +93,17 @@ stages:
     deps:
       - stages/train_classifier.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/numerics.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/reward/classifier.py
       - data/capture
     params:
       - seed
@@ -121,23 +130,26 @@ stages:
     deps:
       - stages/mine_examples.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/mining.py
-      - pepperlift/numerics.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sim.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/capture/mining.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/timing.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/classifier
       - metrics/classifier
     params:
@@ -165,23 +177,26 @@ stages:
     deps:
       - stages/retrain_classifier.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/mining.py
-      - pepperlift/numerics.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sim.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/capture/mining.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/timing.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - data/capture
       - data/mined
       - models/classifier
@@ -206,16 +221,19 @@ stages:
     deps:
       - stages/export_reward.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/numerics.py
-      - pepperlift/reward.py
-      - pepperlift/timing.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/timing.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
       - data/capture
       - models/classifier_round2
       - metrics/classifier
@@ -252,23 +270,26 @@ stages:
     deps:
       - stages/reward_curve.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demo.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sheets.py
-      - pepperlift/sim.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/sheets.py
+      - pepperlift/core/timing.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/sim/demo.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/reward
     params:
       - seed
@@ -296,15 +317,18 @@ stages:
     deps:
       - stages/prepare_representation.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/encoders.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/numerics.py
-      - pepperlift/pca.py
-      - pepperlift/representations.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/rl/representations.py
       - data/capture
     params:
       - seed
@@ -315,7 +339,7 @@ stages:
       - models/representations/${item.representation}
 
   # The policy grid: algorithms x representations x policy.seeds, each cell trained with the lever setting
-  # ablation.settings[policy.setting] merged over arm, env and policy (pepperlift.policy.grid_params).
+  # ablation.settings[policy.setting] merged over arm, env and policy (pepperlift.rl.spec.grid_params).
   train_policy: &train_policy
     matrix:
       algo: ${policy.algorithms}
@@ -325,30 +349,36 @@ stages:
     deps:
       - stages/train_policy.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demonstrations.py
-      - pepperlift/encoders.py
-      - pepperlift/env.py
-      - pepperlift/evaluation.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/pca.py
-      - pepperlift/policy.py
-      - pepperlift/representations.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sim.py
-      - pepperlift/stats.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/evaluation.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/selection.py
+      - pepperlift/rl/spec.py
+      - pepperlift/rl/storage.py
+      - pepperlift/rl/training.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/reward
       - models/representations/${item.representation}
     params:
@@ -400,30 +430,36 @@ stages:
     deps:
       - stages/evaluate_policy.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demonstrations.py
-      - pepperlift/encoders.py
-      - pepperlift/env.py
-      - pepperlift/evaluation.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/pca.py
-      - pepperlift/policy.py
-      - pepperlift/representations.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sim.py
-      - pepperlift/stats.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/evaluation.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/selection.py
+      - pepperlift/rl/spec.py
+      - pepperlift/rl/storage.py
+      - pepperlift/rl/training.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/reward
       - models/representations/${item.representation}
       - models/policies/${item.algo}-${item.representation}-s${item.seed}
@@ -473,31 +509,37 @@ stages:
     deps:
       - stages/film_policy.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demonstrations.py
-      - pepperlift/encoders.py
-      - pepperlift/env.py
-      - pepperlift/evaluation.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/pca.py
-      - pepperlift/policy.py
-      - pepperlift/report.py
-      - pepperlift/representations.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sheets.py
-      - pepperlift/sim.py
-      - pepperlift/stats.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/sheets.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reporting/report.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/evaluation.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/selection.py
+      - pepperlift/rl/spec.py
+      - pepperlift/rl/storage.py
+      - pepperlift/rl/training.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/reward
       - models/representations/${item.representation}
       - models/policies/${item.algo}-${item.representation}-s${item.seed}
@@ -524,38 +566,96 @@ stages:
       representation: ${policy.extra_seeds.representations}
       seed: ${policy.extra_seeds.seeds}
 
+  # The scripted demonstrator on the test episodes: the control beside every cell (Table 1's "scripted").
+  evaluate_scripted:
+    cmd: python stages/evaluate_scripted.py
+    deps:
+      - stages/evaluate_scripted.py
+      - stages/common.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/evaluation.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/spec.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
+      - models/reward
+    params:
+      - seed
+      - scene
+      - camera
+      - arm
+      - grasp
+      - demo
+      - env
+      - reward.runtime
+      - policy.demonstrations
+      - policy.setting
+      - ablation.settings.${policy.setting}
+      - evaluation.timesteps
+      - evaluation.seed
+      - evaluation.min_episodes
+    outs:
+      - metrics/scripted.json:
+          cache: false
+      - metrics/timing/scripted.json:
+          cache: false
+
   report:
     cmd: python stages/report.py
     deps:
       - stages/report.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demonstrations.py
-      - pepperlift/encoders.py
-      - pepperlift/env.py
-      - pepperlift/evaluation.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/pca.py
-      - pepperlift/policy.py
-      - pepperlift/report.py
-      - pepperlift/representations.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sheets.py
-      - pepperlift/sim.py
-      - pepperlift/stats.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/sheets.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reporting/report.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/spec.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/reward
       - metrics/eval
+      - metrics/scripted.json
       - reports/eval
       - reports/policies
     params:

@@ -16,30 +16,36 @@ stages:
     deps:
       - stages/ablation_cell.py
       - stages/common.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demonstrations.py
-      - pepperlift/encoders.py
-      - pepperlift/env.py
-      - pepperlift/evaluation.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/pca.py
-      - pepperlift/policy.py
-      - pepperlift/representations.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sim.py
-      - pepperlift/stats.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/evaluation.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/selection.py
+      - pepperlift/rl/spec.py
+      - pepperlift/rl/storage.py
+      - pepperlift/rl/training.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/reward
       - models/representations/rewards15
     params:
@@ -82,33 +88,39 @@ stages:
     deps:
       - stages/ablation_revalidate.py
       - stages/common.py
-      - pepperlift/ablation.py
-      - pepperlift/artifacts.py
-      - pepperlift/classifier.py
-      - pepperlift/config.py
-      - pepperlift/dataset.py
-      - pepperlift/demonstrations.py
-      - pepperlift/encoders.py
-      - pepperlift/env.py
-      - pepperlift/evaluation.py
-      - pepperlift/host.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/meshes.py
-      - pepperlift/numerics.py
-      - pepperlift/pca.py
-      - pepperlift/policy.py
-      - pepperlift/report.py
-      - pepperlift/representations.py
-      - pepperlift/reward.py
-      - pepperlift/robot.py
-      - pepperlift/scene.py
-      - pepperlift/sheets.py
-      - pepperlift/sim.py
-      - pepperlift/stats.py
-      - pepperlift/task.py
-      - pepperlift/timing.py
-      - pepperlift/assets
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/sheets.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reporting/ablation.py
+      - pepperlift/reporting/report.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/evaluation.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/selection.py
+      - pepperlift/rl/spec.py
+      - pepperlift/rl/storage.py
+      - pepperlift/rl/training.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
       - models/reward
       - models/representations/rewards15
       - models/ablation/${item.setting}-${item.algo}-rewards15-s${item.seed}
@@ -140,15 +152,18 @@ stages:
     deps:
       - stages/ablation_report.py
       - stages/common.py
-      - pepperlift/ablation.py
-      - pepperlift/artifacts.py
-      - pepperlift/config.py
-      - pepperlift/io.py
-      - pepperlift/joints.py
-      - pepperlift/numerics.py
-      - pepperlift/report.py
-      - pepperlift/sheets.py
-      - pepperlift/stats.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/sheets.py
+      - pepperlift/core/stats.py
+      - pepperlift/reporting/ablation.py
+      - pepperlift/reporting/report.py
       - metrics/ablation
       - metrics/ablation_revalidation
       - models/reward

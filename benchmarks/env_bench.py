@@ -21,21 +21,24 @@ import argparse
 import dataclasses
 import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "stages"))
 
-from common import load_params  # noqa: E402
-from pepperlift.env import EnvSettings, make  # noqa: E402
-from pepperlift.io import write_json  # noqa: E402
-from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, algorithm_class, grid_params, train_policy  # noqa: E402
-from pepperlift.representations import REPRESENTATIONS, wrap  # noqa: E402
-from pepperlift.timing import timed_ms  # noqa: E402
+from pepperlift.core import numerics  # noqa: E402
+
+numerics.pin()  # before TensorFlow, torch or MKL load, as every stage does
+
+from pepperlift.config.params import read_params  # noqa: E402
+from pepperlift.rl.env import EnvSettings, make  # noqa: E402
+from pepperlift.core.io import write_json  # noqa: E402
+from pepperlift.rl.spec import PAPER_TIMESTEPS, TrainSpec, algorithm_class, grid_params  # noqa: E402
+from pepperlift.rl.training import train_policy
+from pepperlift.rl.representations import REPRESENTATIONS, wrap  # noqa: E402
+from pepperlift.core.timing import timed_ms  # noqa: E402
 
 TARGET_REWARDS15_SECONDS = 600.0
 PROBE_REPEATS = 30
@@ -108,7 +111,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.repeats < 1 or args.runs < 1:
         parser.error(f"--repeats and --runs must be >= 1, got {args.repeats} and {args.runs}")
-    params = load_params(then=grid_params)  # what the grid trains with (policy.setting)
+    params = read_params(ROOT / "params.yaml", then=grid_params)  # what the grid trains with (policy.setting)
     import torch
 
     torch.set_num_threads(params.policy.torch_threads)

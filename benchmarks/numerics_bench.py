@@ -1,11 +1,11 @@
-"""What pinning the numerical kernels (pepperlift.numerics) costs, and whether it changes the numbers, on this CPU.
+"""What pinning the numerical kernels (pepperlift.core.numerics) costs, and whether it changes the numbers, on this CPU.
 
 Run: `.venv/bin/python benchmarks/numerics_bench.py [--rounds N]`; writes metrics/benchmark_numerics.json.
 
 Two workloads, each in a fresh process per configuration (the libraries read the switches once, at load), with
 every input generated from fixed seeds, so the same workload is the same computation on every machine:
 
-- ``tensorflow``: the reward classifier (pepperlift.classifier's tutorial CNN, 160x120) trained 2 epochs on
+- ``tensorflow``: the reward classifier (pepperlift.reward.classifier's tutorial CNN, 160x120) trained 2 epochs on
   96 seeded random images, as stage train_classifier trains it;
 - ``torch``: 300 Adam updates of an actor and a critic of SB3's TD3 sizes (400-300 ReLU MLPs, batch 256,
   the ``rewards15`` state) on seeded random batches.
@@ -46,8 +46,8 @@ def _digest(arrays) -> str:
 def tensorflow_workload() -> str:
     import numpy as np
 
-    from pepperlift.classifier import train
-    from pepperlift.dataset import Split
+    from pepperlift.reward.classifier import train
+    from pepperlift.core.dataset import Split
 
     rng = np.random.default_rng(0)
     images = rng.integers(0, 256, (96, 120, 160, 3), dtype=np.uint8).astype(np.float32)
@@ -89,7 +89,7 @@ def worker(workload: str) -> None:
 
 
 def run(workload: str, config: str) -> dict:
-    from pepperlift.numerics import PINNED
+    from pepperlift.core.numerics import PINNED
 
     env = {key: value for key, value in os.environ.items() if key not in PINNED}
     env.update(PINNED if config == "pinned" else {}, TF_CPP_MIN_LOG_LEVEL="3", OMP_NUM_THREADS="1",
@@ -115,8 +115,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.worker:
         return worker(args.worker)
-    from pepperlift.host import cpu
-    from pepperlift.io import write_json
+    from pepperlift.core.host import cpu
+    from pepperlift.core.io import write_json
 
     runs = {(w, c): [] for w in WORKLOADS for c in CONFIGS}
     for _ in range(args.rounds):

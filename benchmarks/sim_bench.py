@@ -12,18 +12,20 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import sys
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "stages"))
 
-from common import load_params  # noqa: E402
-from pepperlift.io import write_json  # noqa: E402
-from pepperlift.scene import GrabLiftScene  # noqa: E402
-from pepperlift.timing import timed_ms  # noqa: E402
+from pepperlift.core import numerics  # noqa: E402
+
+numerics.pin()  # before TensorFlow, torch or MKL load, as every stage does
+
+from pepperlift.config.params import read_params  # noqa: E402
+from pepperlift.core.io import write_json  # noqa: E402
+from pepperlift.sim.scene import GrabLiftScene  # noqa: E402
+from pepperlift.core.timing import timed_ms  # noqa: E402
 
 RESOLUTIONS = ((320, 240), (160, 120), (80, 60))
 TARGET_ACTION_MS = 40.0
@@ -48,7 +50,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=100)
     parser.add_argument("--out", type=Path, default=ROOT / "metrics" / "benchmark_sim.json")
     args = parser.parse_args()
-    params = load_params()
+    params = read_params(ROOT / "params.yaml")
     rng = np.random.default_rng(params.seed)
     with GrabLiftScene(params.scene, params.camera, params.arm, params.grasp) as scene:
         scene.reset(rng)

@@ -23,16 +23,20 @@ from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "stages"))
 
+from pepperlift.core import numerics  # noqa: E402
+
+numerics.pin()  # before TensorFlow, torch or MKL load, as every stage does
+
+from pepperlift.config.params import read_params  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv  # noqa: E402
 
-from common import load_params  # noqa: E402
-from pepperlift import demonstrations, policy  # noqa: E402
-from pepperlift.env import EnvSettings  # noqa: E402
-from pepperlift.host import cpu  # noqa: E402
-from pepperlift.io import write_json  # noqa: E402
-from pepperlift.policy import ALGORITHMS, TrainSpec, grid_params  # noqa: E402
+from pepperlift.rl import demonstrations, training  # noqa: E402
+from pepperlift.rl import spec as cell_spec  # noqa: E402
+from pepperlift.rl.env import EnvSettings  # noqa: E402
+from pepperlift.core.host import cpu  # noqa: E402
+from pepperlift.core.io import write_json  # noqa: E402
+from pepperlift.rl.spec import ALGORITHMS, TrainSpec, grid_params  # noqa: E402
 
 SECONDS: defaultdict[str, float] = defaultdict(float)
 CALLS: defaultdict[str, int] = defaultdict(int)
@@ -61,8 +65,8 @@ def timed(name: str | None, function, phase: str | None = None, per_phase: bool 
 
 
 def install_timers(algorithm: str) -> None:
-    """Wrap the parts of pepperlift.policy.train_policy this benchmark reports (module and class attributes)."""
-    base = policy.algorithm_class(algorithm)
+    """Wrap the parts of pepperlift.rl.training.train_policy this benchmark reports (module and class attributes)."""
+    base = cell_spec.algorithm_class(algorithm)
     base.train = timed("sb3_updates", base.train, per_phase=True)  # the critic pre-fit calls it too
     clone = demonstrations.with_behaviour_cloning
 
@@ -71,11 +75,11 @@ def install_timers(algorithm: str) -> None:
         cls.train = timed("sb3_updates_and_cloning_loss", cls.train, per_phase=True)
         return cls
 
-    policy.with_behaviour_cloning = with_timed_cloning
-    policy._learn_from_demonstrations = timed("demonstrations", policy._learn_from_demonstrations, "demonstrations")
+    training.with_behaviour_cloning = with_timed_cloning
+    training._learn_from_demonstrations = timed("demonstrations", training._learn_from_demonstrations, "demonstrations")
     demonstrations.collect = timed("demonstrations_play", demonstrations.collect)
     demonstrations.pretrain = timed("demonstrations_pretrain", demonstrations.pretrain)
-    policy.CheckpointSelection.score = timed("selection", policy.CheckpointSelection.score, "selection")
+    training.CheckpointSelection.score = timed("selection", training.CheckpointSelection.score, "selection")
     for vec_class in (DummyVecEnv, SubprocVecEnv):  # the training envs (in worker processes when n_envs > 1)
         vec_class.step_wait = timed(None, vec_class.step_wait)
         vec_class.reset = timed(None, vec_class.reset)
@@ -108,14 +112,14 @@ def main() -> None:
     args = parser.parse_args()
     if args.timesteps < 1:
         parser.error(f"--timesteps must be at least 1, got {args.timesteps}")
-    params = load_params(then=lambda base: grid_params(base, args.setting))
+    params = read_params(ROOT / "params.yaml", then=lambda base: grid_params(base, args.setting))
     setting = args.setting or params.policy.setting
     spec = dataclasses.replace(TrainSpec.from_params(params, args.algo, "rewards15", args.seed),
                                timesteps=args.timesteps)
     settings = EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1)
     install_timers(args.algo)
     start = time.perf_counter()
-    _, log, summary = policy.train_policy(spec, settings, ROOT / "models" / "representations" / "rewards15")
+    _, log, summary = training.train_policy(spec, settings, ROOT / "models" / "representations" / "rewards15")
     total = time.perf_counter() - start
     parts = table(summary["train_seconds"])
     calls = {key: CALLS[key] for key in ("step_wait@learn", "reset@learn", "sb3_updates@learn", "selection")}

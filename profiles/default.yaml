@@ -45,7 +45,7 @@ grasp:                     # ground-truth success = a cube held by the right han
   min_hand_contacts: 4
   min_hand_links: 2
 
-demo:                      # scripted grab-and-lift (python -m pepperlift.demo / stage grasp_demo)
+demo:                      # scripted grab-and-lift (python -m pepperlift.sim.demo / stage grasp_demo)
   cube: red
   open_hand: 0.98
   closed_hand: 0.02
@@ -147,7 +147,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   replay_buffer_gb: 4      # cap of each replay buffer (the one allowed deviation, for image observations)
   torch_threads: 2
   device: cpu              # learners' torch device: cpu | auto (a GPU if the stage sees one) | cuda
-  demonstrations:          # learning from scripted grasp demonstrations (pepperlift/demonstrations.py)
+  demonstrations:          # learning from scripted grasp demonstrations (pepperlift/rl/demonstrations.py)
     episodes: 0            # noisy demonstrations into the replay buffer (in the budget); 0 = off (paper)
     sigma: 0.1             # noise on each demonstrated command (normalised units)
     bc_steps: 2000         # behaviour cloning of the reward-model-successful demonstrations, before training
@@ -221,7 +221,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         action_mode: reach
         ranges: {RShoulderRoll: [-0.35, -0.00872665]}  # 2.3x finer roll per unit of command (the grasp tolerates ~0.01 rad)
       env: {reward_history_pad: 0.5}
-      policy: &aimed_policy  # YAML anchors: pepperlift.profiles unshares them, params.yaml spells each copy out
+      policy: &aimed_policy  # YAML anchors: pepperlift.config.profiles unshares them, params.yaml spells each copy out
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: &aimed_demos
           episodes: 40
@@ -236,7 +236,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
           RShoulderRoll: [-0.35, -0.00872665]
       env: {reward_history_pad: 0.5}
       policy: *aimed_policy  # the aimed setting's demonstrations, unchanged
-    reach_pad_demos_aimed_pitch_s03:  # the same with demonstration noise 0.03: 82 % of the demonstrations succeed, not 55 % (benchmarks/demo_noise.py)
+    reach_pad_demos_aimed_pitch_s03:  # the same with demonstration noise 0.03: 82 % of the demonstrations succeed, not 55 % (probes/demo_noise.py)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
@@ -248,7 +248,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, bc_weight: 30.0}
-    reach_pad_demos_aimed_pitch_s03_retry:  # s03 with retries aimed elsewhere: the scripted retry at -0.065, then -0.0087, lifts in 195 of 200 validation resets (benchmarks/grasp_aim_scan.py)
+    reach_pad_demos_aimed_pitch_s03_retry:  # s03 with retries aimed elsewhere: the scripted retry at -0.065, then -0.0087, lifts in 195 of 200 validation resets (probes/grasp_aim_scan.py)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:

@@ -13,12 +13,13 @@ import argparse
 import dataclasses
 
 from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
-from pepperlift.env import EnvSettings
-from pepperlift.evaluation import evaluate, summarize
-from pepperlift.host import timing_file, write_timing
-from pepperlift.io import write_json
-from pepperlift.policy import (ALGORITHMS, TIMING_KEYS, TrainSpec, build_env, first_gt_success, grid_params, save_policy,
-                               train_policy)
+from pepperlift.rl.env import EnvSettings
+from pepperlift.rl.evaluation import evaluate, summarize
+from pepperlift.core.host import timing_file, write_timing
+from pepperlift.core.io import write_json
+from pepperlift.rl.spec import ALGORITHMS, TrainSpec, grid_params
+from pepperlift.rl.storage import save_policy
+from pepperlift.rl.training import TIMING_KEYS, build_env, first_gt_success, train_policy
 
 
 def main() -> None:

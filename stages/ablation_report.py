@@ -8,9 +8,8 @@ import sys
 import yaml
 
 from common import ROOT, load_params
-from pepperlift.ablation import (aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated,
-                                 revalidation_done, winner)
-from pepperlift.io import atomic_write_bytes, write_json
+from pepperlift.reporting.ablation import aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated, revalidation_done, winner
+from pepperlift.core.io import atomic_write_bytes, write_json
 
 
 def main() -> None:

@@ -15,13 +15,15 @@ import time
 import yaml
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
-from pepperlift.ablation import parse_revalidation
-from pepperlift.artifacts import ArtifactError
-from pepperlift.env import EnvSettings
-from pepperlift.evaluation import evaluate, summarize
-from pepperlift.host import write_timing
-from pepperlift.io import write_json
-from pepperlift.policy import ALGORITHMS, build_env, grid_params, load_policy
+from pepperlift.reporting.ablation import parse_revalidation
+from pepperlift.core.artifacts import ArtifactError
+from pepperlift.rl.env import EnvSettings
+from pepperlift.rl.evaluation import evaluate, summarize
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import write_json
+from pepperlift.rl.spec import ALGORITHMS, grid_params
+from pepperlift.rl.storage import load_policy
+from pepperlift.rl.training import build_env
 
 REVALIDATION = ROOT / "ablation" / "revalidation.yaml"
 

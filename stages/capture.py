@@ -14,9 +14,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.capture import SHEET_NAME, capture_session
-from pepperlift.host import write_timing
-from pepperlift.io import staged_folder, write_json
+from pepperlift.capture.sessions import SHEET_NAME, capture_session
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import staged_folder, write_json
 
 OUT = ROOT / "data" / "capture"
 

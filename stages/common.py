@@ -12,14 +12,14 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import yaml
 
-from pepperlift import numerics
+from pepperlift.core import numerics
 
 numerics.pin()  # before any stage loads TensorFlow, torch or MKL (they read these variables once)
 
-from pepperlift.artifacts import ArtifactError  # noqa: E402
-from pepperlift.config import ConfigError, Params, parse_params  # noqa: E402
+from pepperlift.core.artifacts import ArtifactError  # noqa: E402
+from pepperlift.config.base import ConfigError  # noqa: E402
+from pepperlift.config.params import Params, read_params  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -28,14 +28,7 @@ def load_params(then: Callable[[Params], Params] | None = None, path: Path = ROO
     """Parse and validate params.yaml, then ``then(params)`` (e.g. merging a lever setting);
     exit 2 with the offending keys named on failure."""
     try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        fail(f"{path.name}: not valid YAML ({' '.join(str(error).split())})")
-    except OSError as error:
-        fail(error)
-    try:
-        params = parse_params(raw, source=path.name)
-        return then(params) if then is not None else params
+        return read_params(path, then)
     except ConfigError as error:
         fail(error)
 

@@ -12,12 +12,13 @@ from __future__ import annotations
 import time
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_cell
-from pepperlift.artifacts import ArtifactError
-from pepperlift.env import EnvSettings
-from pepperlift.evaluation import episodes_csv, evaluate, summarize
-from pepperlift.host import write_timing
-from pepperlift.io import atomic_write_bytes, write_json
-from pepperlift.policy import CLONED_FILE, grid_cell, grid_params, load_policy, load_trained_cell
+from pepperlift.core.artifacts import ArtifactError
+from pepperlift.rl.env import EnvSettings
+from pepperlift.rl.evaluation import episodes_csv, evaluate, summarize
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import atomic_write_bytes, write_json
+from pepperlift.rl.spec import grid_cell, grid_params
+from pepperlift.rl.storage import CLONED_FILE, load_policy, load_trained_cell
 
 
 def main() -> None:

@@ -14,11 +14,10 @@ import json
 import numpy as np
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
-from pepperlift.dataset import DatasetError, load_split
-from pepperlift.host import write_timing
-from pepperlift.io import atomic_write_bytes, csv_bytes, write_json
-from pepperlift.reward import (TARGET_P50_MS, TARGET_TEST_ACCURACY, RewardModel, RewardModelError, classifier_runs,
-                               export_reward_model, latency_ms, load_keras, runtime_difference)
+from pepperlift.core.dataset import DatasetError, load_split
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import atomic_write_bytes, csv_bytes, write_json
+from pepperlift.reward.model import TARGET_P50_MS, TARGET_TEST_ACCURACY, RewardModel, RewardModelError, classifier_runs, export_reward_model, latency_ms, load_keras, runtime_difference
 
 
 def main() -> None:

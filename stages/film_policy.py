@@ -12,12 +12,13 @@ from __future__ import annotations
 import csv
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_cell
-from pepperlift.artifacts import ArtifactError
-from pepperlift.env import EnvSettings
-from pepperlift.evaluation import run_episode
-from pepperlift.io import staged_folder, write_json, write_png
-from pepperlift.policy import grid_cell, grid_params, load_trained_cell
-from pepperlift.report import film_seeds, filmstrip
+from pepperlift.core.artifacts import ArtifactError
+from pepperlift.rl.env import EnvSettings
+from pepperlift.rl.evaluation import run_episode
+from pepperlift.core.io import staged_folder, write_json, write_png
+from pepperlift.rl.spec import grid_cell, grid_params
+from pepperlift.rl.storage import load_trained_cell
+from pepperlift.reporting.report import film_seeds, filmstrip
 
 
 def main() -> None:

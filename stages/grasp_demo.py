@@ -12,10 +12,10 @@ import time
 import numpy as np
 
 from common import ROOT, load_params
-from pepperlift.demo import filmstrip, run_grab_and_lift
-from pepperlift.host import write_timing
-from pepperlift.io import write_json, write_png
-from pepperlift.scene import GrabLiftScene
+from pepperlift.sim.demo import filmstrip, run_grab_and_lift
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import write_json, write_png
+from pepperlift.sim.scene import GrabLiftScene
 
 
 def episode_summary(frames) -> dict:

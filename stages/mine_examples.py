@@ -1,6 +1,6 @@
 """Stage mine_examples: hard frames for the second classifier round -> data/mined, metrics/mining.json.
 
-The search (``pepperlift.mining``) runs against the round-1 classifier chosen on validation, one
+The search (``pepperlift.capture.mining``) runs against the round-1 classifier chosen on validation, one
 process per ``mining.workers`` shard; data/mined (``session_XX`` folders like a capture) is written
 in a temporary folder and renamed into place when every shard is complete.
 """
@@ -12,11 +12,11 @@ import multiprocessing
 import time
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.io import staged_folder
-from pepperlift.host import write_timing
-from pepperlift.io import write_json
-from pepperlift.mining import mine_shard
-from pepperlift.reward import choose_classifier, classifier_runs
+from pepperlift.core.io import staged_folder
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import write_json
+from pepperlift.capture.mining import mine_shard
+from pepperlift.reward.model import choose_classifier, classifier_runs
 
 OUT = ROOT / "data" / "mined"
 

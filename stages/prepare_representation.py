@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
-from pepperlift.artifacts import ArtifactError
-from pepperlift.dataset import DatasetError
-from pepperlift.representations import PrepareInputs, get, prepare
+from pepperlift.core.artifacts import ArtifactError
+from pepperlift.core.dataset import DatasetError
+from pepperlift.rl.representations import PrepareInputs, get, prepare
 
 
 def main() -> None:

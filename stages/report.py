@@ -1,6 +1,6 @@
 """Stage report: the paper's Table 1 beside ours, plots, and where each representation's filmstrips are.
 
-Reads only small committed files and the reward model's manifest: metrics/eval/<cell>.json and
+Reads only small committed files and the reward model's manifest: metrics/eval/<cell>.json, metrics/scripted.json and
 reports/eval/<cell>.csv of every grid cell, each cell's training log (reports/policies/<cell>/plots), and
 models/reward/manifest.json. No policy is loaded, so a cell evaluated and committed never has to be
 trained again for the report. Writes metrics/results.json, metrics/headline/<algo>-<representation>.json
@@ -15,10 +15,10 @@ import csv
 import json
 
 from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
-from pepperlift.io import atomic_write_bytes, staged_folder, write_json
-from pepperlift.policy import PAPER_TIMESTEPS, TrainSpec, grid_params
-from pepperlift.report import (aggregate, best_run, curves_plot, film_seeds, headline, results_markdown,
-                               reward_model_summary, success_csv, success_plot, training_curve)
+from pepperlift.core.io import atomic_write_bytes, staged_folder, write_json
+from pepperlift.rl.spec import PAPER_TIMESTEPS, TrainSpec, grid_params
+from pepperlift.reporting.report import (aggregate, best_run, curves_plot, film_seeds, headline, results_markdown,
+                                         reward_model_summary, success_csv, success_plot, training_curve)
 
 OUT = ROOT / "reports" / "results"
 
@@ -54,9 +54,10 @@ def main() -> None:
     specs = [TrainSpec.from_params(params, a, r, s) for a, r, s in cfg.cells()]
     try:
         evaluations = [json.loads((ROOT / "metrics" / "eval" / f"{s.name}.json").read_text()) for s in specs]
+        scripted = json.loads((ROOT / "metrics" / "scripted.json").read_text())
     except (OSError, ValueError) as error:
         fail(f"cannot read an evaluation: {error}")
-    cells = aggregate(evaluations, cfg.algorithms, cfg.representations)
+    cells = aggregate(evaluations, cfg.algorithms, cfg.representations, scripted)
 
     try:
         training = [(spec, training_curve(ROOT / "reports" / "policies" / spec.name / "plots" / "metrics"))
@@ -83,7 +84,7 @@ def main() -> None:
     with staged_folder(ROOT / "metrics" / "headline") as staging:
         for name, cell in cells.items():
             write_json(staging / f"{name}.json", headline(cell))
-    text = results_markdown(params, cells, filmed, reward_model, PAPER_TIMESTEPS)
+    text = results_markdown(params, cells, filmed, reward_model, PAPER_TIMESTEPS, scripted)
     atomic_write_bytes(ROOT / "reports" / "results.md", text.encode())
     print(text)
 

@@ -4,7 +4,7 @@ The round-1 configuration chosen on validation is trained again from scratch (sa
 batch size) with the mined frames (data/mined) added to its training sessions; with nothing mined
 (``mining.episodes: 0``, the paper) the round-1 model is kept unchanged. Validation and test sessions
 are those of round 1, so both rounds are scored on the same images; the search of
-``pepperlift.mining`` then runs on fresh episodes against each round, counting what still fools it.
+``pepperlift.capture.mining`` then runs on fresh episodes against each round, counting what still fools it.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ import sys
 import numpy as np
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.classifier import predict_logits, save_model, scores, success_probability, train
-from pepperlift.dataset import DatasetError, Split, load_split, read_index
-from pepperlift.host import write_timing
-from pepperlift.io import staged_folder, write_json
-from pepperlift.mining import audit
-from pepperlift.reward import choose_classifier, classifier_runs
+from pepperlift.reward.classifier import predict_logits, save_model, scores, success_probability, train
+from pepperlift.core.dataset import DatasetError, Split, load_split, read_index
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import staged_folder, write_json
+from pepperlift.capture.mining import audit
+from pepperlift.reward.model import choose_classifier, classifier_runs
 
 MINED = ROOT / "data" / "mined"
 OUT = ROOT / "models" / "classifier_round2"

@@ -11,10 +11,10 @@ import argparse
 import numpy as np
 
 from common import ROOT, load_params
-from pepperlift.demo import filmstrip, run_grab_and_lift
-from pepperlift.io import atomic_write_bytes, csv_bytes, write_png
-from pepperlift.reward import RewardModel
-from pepperlift.scene import GrabLiftScene
+from pepperlift.sim.demo import filmstrip, run_grab_and_lift
+from pepperlift.core.io import atomic_write_bytes, csv_bytes, write_png
+from pepperlift.reward.model import RewardModel
+from pepperlift.sim.scene import GrabLiftScene
 
 
 def main() -> None:

@@ -10,10 +10,10 @@ import argparse
 import sys
 
 from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.classifier import predict_logits, save_model, scores, success_probability, train
-from pepperlift.dataset import DatasetError, load_split
-from pepperlift.host import write_timing
-from pepperlift.io import staged_folder, write_json
+from pepperlift.reward.classifier import predict_logits, save_model, scores, success_probability, train
+from pepperlift.core.dataset import DatasetError, load_split
+from pepperlift.core.host import write_timing
+from pepperlift.core.io import staged_folder, write_json
 
 
 def config_name(epochs: int, batch_size: int) -> str:

@@ -11,10 +11,12 @@ from __future__ import annotations
 import shutil
 
 from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_cell
-from pepperlift.env import EnvSettings
-from pepperlift.host import timing_file, write_timing
-from pepperlift.io import staged_folder, write_json
-from pepperlift.policy import TIMING_KEYS, grid_cell, grid_params, policy_zip, save_policy, train_policy
+from pepperlift.rl.env import EnvSettings
+from pepperlift.core.host import timing_file, write_timing
+from pepperlift.core.io import staged_folder, write_json
+from pepperlift.rl.spec import grid_cell, grid_params
+from pepperlift.rl.storage import policy_zip, save_policy
+from pepperlift.rl.training import TIMING_KEYS, train_policy
 
 
 def main() -> None:

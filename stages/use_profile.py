@@ -7,9 +7,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from pepperlift.config import ConfigError
-from pepperlift.io import atomic_write_bytes
-from pepperlift.profiles import render_profile
+from pepperlift.config.base import ConfigError
+from pepperlift.core.io import atomic_write_bytes
+from pepperlift.config.profiles import render_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 

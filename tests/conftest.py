@@ -12,21 +12,21 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     # One core per worker (`make test` runs two on two cores): BLAS, OpenMP (torch) and TensorFlow
     # thread pools of this worker and of the stages it starts stay at one thread. Two workers with two
     # threads each spin against each other (a TD3 update took 10x longer). Set before any of them loads.
-    from pepperlift.grid import THREAD_VARS  # stdlib and yaml only: nothing with a thread pool loads
+    from pepperlift.grid.dvc import THREAD_VARS  # stdlib and yaml only: nothing with a thread pool loads
 
     for _name in THREAD_VARS:
         os.environ.setdefault(_name, "1")
 
-from pepperlift import numerics  # noqa: E402  (stdlib only)
+from pepperlift.core import numerics  # noqa: E402  (stdlib only)
 
 numerics.pin()  # as every stage does (stages/common.py), before any test loads TensorFlow or torch
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "stages"))
 
-from pepperlift.config import Params  # noqa: E402
-from pepperlift.profiles import load_yaml, render_profile  # noqa: E402
-from pepperlift.config import parse_params  # noqa: E402
+from pepperlift.config.params import Params  # noqa: E402
+from pepperlift.config.profiles import load_yaml, render_profile  # noqa: E402
+from pepperlift.config.params import parse_params  # noqa: E402
 
 
 FIRST, LAST = "tests/test_pipeline.py", "tests/test_pipeline_faults.py"
@@ -56,7 +56,7 @@ def smoke_copy(root: Path) -> Path:
     import shutil
     import subprocess
 
-    from pepperlift.grid import worktree_files
+    from pepperlift.grid.workspace import worktree_files
 
     for name in worktree_files(ROOT):
         if name == "dvc.lock":
@@ -111,7 +111,7 @@ def default_raw() -> dict:
 
 @pytest.fixture(scope="session")
 def scene(smoke_params):
-    from pepperlift.scene import GrabLiftScene
+    from pepperlift.sim.scene import GrabLiftScene
 
     with GrabLiftScene(smoke_params.scene, smoke_params.camera, smoke_params.arm, smoke_params.grasp) as world:
         yield world
@@ -120,7 +120,7 @@ def scene(smoke_params):
 @pytest.fixture(scope="session")
 def smoke_capture(smoke_params, tmp_path_factory):
     """All smoke-profile sessions captured once: tmp/capture/session_XX."""
-    from pepperlift.capture import capture_session
+    from pepperlift.capture.sessions import capture_session
 
     root = tmp_path_factory.mktemp("smoke") / "capture"
     root.mkdir()
@@ -135,14 +135,14 @@ SOURCE = (320, 240)
 
 @pytest.fixture(scope="session")
 def splits(smoke_capture):
-    from pepperlift.dataset import load_split
+    from pepperlift.core.dataset import load_split
 
     return {"train": load_split(smoke_capture, [0, 1], SOURCE, SIZE), "val": load_split(smoke_capture, [2], SOURCE, SIZE)}
 
 
 @pytest.fixture(scope="session")
 def trained(splits):
-    from pepperlift.classifier import train
+    from pepperlift.reward.classifier import train
 
     model, history, _ = train(splits["train"], splits["val"], SIZE, epochs=25, batch_size=4, learning_rate=1e-3,
                               seed=3)
@@ -152,7 +152,7 @@ def trained(splits):
 @pytest.fixture(scope="session")
 def exported(trained, tmp_path_factory):
     """A reward model trained on the smoke capture and exported like the export_reward stage does."""
-    from pepperlift.reward import export_reward_model
+    from pepperlift.reward.model import export_reward_model
 
     return export_reward_model(trained[0], tmp_path_factory.mktemp("models") / "reward", SIZE, {"config": "test"})
 
@@ -160,7 +160,7 @@ def exported(trained, tmp_path_factory):
 @pytest.fixture(scope="session")
 def resources(smoke_capture, smoke_params, tmp_path_factory):
     """models/representations/<name> for every representation, prepared from the smoke capture."""
-    from pepperlift.representations import REPRESENTATIONS, PrepareInputs, prepare
+    from pepperlift.rl.representations import REPRESENTATIONS, PrepareInputs, prepare
 
     root = tmp_path_factory.mktemp("representations")
     inputs = PrepareInputs(smoke_capture, (0, 1), SOURCE, smoke_params.representations.pca,
@@ -172,6 +172,6 @@ def resources(smoke_capture, smoke_params, tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def env_settings(smoke_params, exported):
-    from pepperlift.env import EnvSettings
+    from pepperlift.rl.env import EnvSettings
 
     return EnvSettings.from_params(smoke_params, exported)

@@ -14,10 +14,10 @@ import pytest
 from PIL import Image
 
 from conftest import ROOT, default_signals
-from pepperlift import capture
-from pepperlift.capture import SHEET_NAME, capture_session, session_offsets
-from pepperlift.dataset import INDEX_NAME, read_index
-from pepperlift.task import WorldState, is_success
+from pepperlift.capture import sessions as capture
+from pepperlift.capture.sessions import SHEET_NAME, capture_session, session_offsets
+from pepperlift.core.dataset import INDEX_NAME, read_index
+from pepperlift.sim.task import WorldState, is_success
 
 
 def digests(folder):

@@ -12,12 +12,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pepperlift.classifier import (FIXED_DATE_SAVED, build_model, predict_logits, save_model, scores,
-                                   success_probability, train)
-from pepperlift.io import FIXED_ZIP_TIME
-from pepperlift.dataset import DatasetError, load_split, preprocess
-from pepperlift.reward import (KERAS_FILE, MANIFEST, ONNX_FILE, RewardModel, RewardModelError, check_keras_file,
-                               load_keras)
+from pepperlift.reward.classifier import FIXED_DATE_SAVED, build_model, predict_logits, save_model, scores, success_probability, train
+from pepperlift.core.io import FIXED_ZIP_TIME
+from pepperlift.core.dataset import DatasetError, load_split, preprocess
+from pepperlift.reward.model import KERAS_FILE, MANIFEST, ONNX_FILE, RewardModel, RewardModelError, check_keras_file, load_keras
 
 SIZE = (160, 120)
 SOURCE = (320, 240)

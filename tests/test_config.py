@@ -11,9 +11,10 @@ import pytest
 import yaml
 
 from conftest import ROOT
-from pepperlift.config import ConfigError, parse_params
-from pepperlift.policy import grid_params
-from pepperlift.profiles import deep_merge, load_yaml, render_profile
+from pepperlift.config.base import ConfigError
+from pepperlift.config.params import parse_params, with_overrides
+from pepperlift.rl.spec import grid_params
+from pepperlift.config.profiles import deep_merge, load_yaml, render_profile
 
 
 def broken(raw: dict, path: str, value) -> dict:
@@ -118,6 +119,15 @@ def test_bad_params_are_rejected_naming_the_key(default_raw, path, value, key):
     with pytest.raises(ConfigError) as error:
         parse_params(broken(default_raw, path, value))
     assert f"params.yaml: {key}" in str(error.value)
+
+
+def test_overrides_merge_over_params_and_a_bad_one_names_its_key(default_raw):
+    params = parse_params(default_raw)
+    faster = with_overrides(params, {"arm": {"joint_speed": 3.0}, "scene": {"physics_hz": 200}}, "here + --set")
+    assert (faster.arm.joint_speed, faster.scene.physics_hz) == (3.0, 200)
+    assert faster.arm.ranges == params.arm.ranges and params.arm.joint_speed == default_raw["arm"]["joint_speed"]
+    with pytest.raises(ConfigError, match=r"here \+ --set: arm.joint_speed"):
+        with_overrides(params, {"arm": {"joint_speed": -1.0}}, "here + --set")
 
 
 @pytest.mark.parametrize("path, value, key", [

@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 import torch
 
-from pepperlift.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, noisy_commands, pretrain
-from pepperlift.env import make
-from pepperlift.evaluation import OpenLoopPolicy
-from pepperlift.policy import (CLONED_FILE, POLICY_FILE, TrainSpec, load_policy, make_vec_env, policy_zip,
-                               save_policy, train_policy)
-from pepperlift.representations import wrap
+from pepperlift.rl.demonstrations import DELTA_GRASP, collect, grasp_angles, grasp_cycle, noisy_commands, pretrain
+from pepperlift.rl.env import make
+from pepperlift.rl.probing import OpenLoopPolicy
+from pepperlift.rl.spec import TrainSpec
+from pepperlift.rl.storage import CLONED_FILE, POLICY_FILE, load_policy, policy_zip, save_policy
+from pepperlift.rl.training import make_vec_env, train_policy
+from pepperlift.rl.representations import wrap
 from test_levers import _settings  # one copy of the env-settings override helper
 
 DEMOS = {"episodes": 2, "sigma": 0.0, "bc_steps": 50, "critic_steps": 5, "bc_weight": 1.0}
@@ -39,7 +40,7 @@ def test_grasp_cycle_is_the_demo_grasp_as_normalised_reach_commands(smoke_params
 
 
 def test_grasp_cycle_with_a_margin_is_the_cycle_the_env_widens_back(smoke_params):
-    from pepperlift.env import widen_action
+    from pepperlift.rl.env import widen_action
 
     arm = smoke_params.arm.model_copy(update={"action_mode": "reach"})
     plain = np.array(grasp_cycle(smoke_params.demo, arm))
@@ -199,8 +200,8 @@ def test_image_policies_learn_from_demonstrations_in_the_layout_sb3_stores(env_s
 
 
 def test_grid_cells_take_their_representations_demonstration_sizes_and_deviations(default_raw):
-    from pepperlift.config import parse_params
-    from pepperlift.policy import grid_params
+    from pepperlift.config.params import parse_params
+    from pepperlift.rl.spec import grid_params
 
     params = grid_params(parse_params(default_raw))
     pixels = TrainSpec.from_params(params, "td3", "pixels_320x240", 0)
@@ -215,8 +216,8 @@ def test_grid_cells_take_their_representations_demonstration_sizes_and_deviation
 
 
 def test_an_aim_moves_only_the_grasps_shoulder_roll_and_its_show_pose(smoke_params):
-    from pepperlift.config import DemonstrationAim
-    from pepperlift.demonstrations import SHOW_POSE
+    from pepperlift.config.learning import DemonstrationAim
+    from pepperlift.rl.demonstrations import SHOW_POSE
 
     demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach"})
     assert grasp_cycle(demo, arm, DemonstrationAim()) == grasp_cycle(demo, arm)  # unset = the demo's grasp
@@ -231,7 +232,7 @@ def test_an_aim_moves_only_the_grasps_shoulder_roll_and_its_show_pose(smoke_para
 
 
 def test_an_aim_outside_the_arm_ranges_or_in_delta_mode_is_refused(smoke_params):
-    from pepperlift.config import DemonstrationAim
+    from pepperlift.config.learning import DemonstrationAim
 
     demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach"})
     with pytest.raises(ValueError, match=r"RElbowRoll 1.5 not in \[0.00872665, 1.2\]"):
@@ -243,8 +244,9 @@ def test_an_aim_outside_the_arm_ranges_or_in_delta_mode_is_refused(smoke_params)
 def test_an_aim_reaches_the_cell_and_its_deviations_and_is_bounded_by_the_schema(default_raw):
     import copy
 
-    from pepperlift.config import ConfigError, parse_params
-    from pepperlift.policy import grid_params
+    from pepperlift.config.base import ConfigError
+    from pepperlift.config.params import parse_params
+    from pepperlift.rl.spec import grid_params
 
     params = parse_params(default_raw)
     plain = TrainSpec.from_params(grid_params(params, "reach_pad_demos"), "ddpg", "rewards15", 0)
@@ -277,8 +279,10 @@ def test_an_aim_reaches_the_cell_and_its_deviations_and_is_bounded_by_the_schema
 def test_retry_rolls_add_one_attempt_each_closing_at_its_roll(smoke_params, default_raw):
     import copy
 
-    from pepperlift.config import ConfigError, DemonstrationAim, parse_params
-    from pepperlift.policy import grid_params
+    from pepperlift.config.base import ConfigError
+    from pepperlift.config.learning import DemonstrationAim
+    from pepperlift.config.params import parse_params
+    from pepperlift.rl.spec import grid_params
 
     demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach"})
     aim = DemonstrationAim(shoulder_roll=-0.02, show_pose=(-0.1, 0.6, -0.3))

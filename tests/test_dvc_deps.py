@@ -44,11 +44,11 @@ def test_every_imported_file_is_a_dep_of_the_stage(pipeline, name):
 
 
 def test_a_missing_dep_is_found():
-    """The check fails on a planted gap: train_policy without pepperlift/task.py (imported via the scene)."""
+    """The check fails on a planted gap: train_policy without pepperlift/sim/task.py (imported via the scene)."""
     stage = stages("dvc.yaml")["train_policy"]
     assert missing_deps(stage) == []
-    planted = {**stage, "deps": [dep for dep in stage["deps"] if dep != "pepperlift/task.py"]}
-    assert missing_deps(planted) == ["pepperlift/task.py"]
+    planted = {**stage, "deps": [dep for dep in stage["deps"] if dep != "pepperlift/sim/task.py"]}
+    assert missing_deps(planted) == ["pepperlift/sim/task.py"]
 
 
 def test_deps_name_only_files_that_exist():
@@ -76,7 +76,7 @@ def test_no_stage_depends_on_code_it_does_not_import(pipeline, name):
 
 def test_an_extra_dep_is_found():
     stage = stages("dvc.yaml")["report"]
-    assert extra_deps({**stage, "deps": [*stage["deps"], "pepperlift/grid.py"]}) == ["pepperlift/grid.py"]
+    assert extra_deps({**stage, "deps": [*stage["deps"], "pepperlift/grid/cli.py"]}) == ["pepperlift/grid/cli.py"]
 
 
 @pytest.mark.parametrize("pipeline", PIPELINES)

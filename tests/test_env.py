@@ -9,9 +9,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from pepperlift.artifacts import ArtifactError
-from pepperlift.env import ENV_ID, make
-from pepperlift.representations import REPRESENTATIONS, PixelObservation, RewardHistory, get, wrap
+from pepperlift.core.artifacts import ArtifactError
+from pepperlift.rl.env import ENV_ID, make
+from pepperlift.rl.representations import REPRESENTATIONS, PixelObservation, RewardHistory, get, wrap
 
 NAMES = sorted(REPRESENTATIONS)
 
@@ -94,6 +94,34 @@ def test_rewards15_holds_exactly_the_last_15_rewards(env_settings, resources):
                 break
     finally:
         env.close()
+
+
+def test_the_combined_state_is_the_pca_features_then_the_reward_history(env_settings, resources):
+    """pca50_rewards15 = pca50's observation of the same frame, then rewards15's, step by step (same seed, actions)."""
+    envs = {name: _env(env_settings, resources, name) for name in ("pca50_rewards15", "pca50", "rewards15")}
+    try:
+        observed = {name: [env.reset(seed=3)[0]] for name, env in envs.items()}
+        for action in _actions(6, seed=1):
+            for name, env in envs.items():
+                observed[name].append(env.step(action)[0])
+        assert envs["pca50_rewards15"].observation_space.shape == (observed["pca50"][0].size + 15,)
+        for combined, pca, rewards in zip(observed["pca50_rewards15"], observed["pca50"], observed["rewards15"]):
+            np.testing.assert_array_equal(combined, np.concatenate([pca, rewards]))
+            assert combined.dtype == np.float32
+    finally:
+        for env in envs.values():
+            env.close()
+
+
+def test_the_reward_history_pad_is_a_deviation_only_where_a_state_holds_the_history(smoke_params):
+    from pepperlift.rl.spec import TrainSpec
+
+    policy = smoke_params.policy.model_copy(update={"timesteps": {**smoke_params.policy.timesteps, "pca50_rewards15": 10}})
+    padded = smoke_params.model_copy(update={"env": smoke_params.env.model_copy(update={"reward_history_pad": 0.5}),
+                                             "policy": policy})
+    for name in ("rewards15", "pca50_rewards15", "pca50"):
+        notes = TrainSpec.from_params(padded, "td3", name, 0).env_deviations
+        assert any("history starts filled with 0.5" in note for note in notes) == get(name).reward_history, name
 
 
 def test_info_carries_prediction_and_ground_truth(env_settings, resources):

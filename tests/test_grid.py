@@ -19,7 +19,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pepperlift import grid
+from pepperlift.grid.dvc import GridError, LOCAL_REMOTE, Stage, dvc, pipeline
+from pepperlift.grid.resources import policy_resources
+from pepperlift.grid.scheduler import CONNECT_TIMEOUT_S, depths, next_to_submit, run as grid_run
+from pepperlift.grid.workspace import _replace_outs, sweep, workspace_prefix
 
 BIN = Path(sys.executable).parent
 # The toy projects keep DVC's default (analytics on), as a user's `dvc init` does: the grid must cope with
@@ -128,7 +131,7 @@ def _no_ray_left():
 
 
 def test_pipeline_lists_dvcs_graph_upstream_first_with_the_outputs_by_kind(tmp_path):
-    stages = grid.pipeline(make_project(tmp_path / "toy"))
+    stages = pipeline(make_project(tmp_path / "toy"))
     order = list(stages)
     assert sorted(order) == ["a", "b@1", "b@2", "c", "d"]
     assert all(order.index(up) < order.index(name) for name, stage in stages.items() for up in stage.upstream)
@@ -140,7 +143,7 @@ def test_pipeline_lists_dvcs_graph_upstream_first_with_the_outputs_by_kind(tmp_p
 def test_grid_run_records_what_a_sequential_repro_records(tmp_path):
     sequential, distributed = make_project(tmp_path / "seq"), make_project(tmp_path / "grid")
     sh(sequential, str(BIN / "dvc"), "repro")
-    outcome = grid.run(distributed, log=lambda line: None)
+    outcome = grid_run(distributed, log=lambda line: None)
     assert outcome.ok and set(outcome.state.values()) == {"ran"}
     assert lock(distributed) == lock(sequential)
     assert (distributed / "m.json").read_bytes() == (sequential / "m.json").read_bytes() == b'{"len": 3}'
@@ -151,7 +154,7 @@ def test_grid_run_records_what_a_sequential_repro_records(tmp_path):
     # before, so what depends on them stays up to date.
     params = yaml.safe_load((distributed / "params.yaml").read_text())
     (distributed / "params.yaml").write_text(yaml.safe_dump({**params, "sleep": 0.1}))
-    again = grid.run(distributed, log=lambda line: None)
+    again = grid_run(distributed, log=lambda line: None)
     assert again.state == {"a": "up to date", "b@1": "ran", "b@2": "ran", "c": "up to date", "d": "up to date"}
     assert lock(distributed)["stages"]["b@1"]["params"]["params.yaml"]["sleep"] == 0.1
     assert up_to_date(distributed)
@@ -160,18 +163,18 @@ def test_grid_run_records_what_a_sequential_repro_records(tmp_path):
 def test_ready_stages_go_deepest_first_while_the_cluster_has_cpus_for_them():
     graph = {"a": (), "b@1": ("a",), "b@2": ("a",), "c": ("a",), "e@1": ("b@1",), "e@2": ("b@2",),
              "d": ("e@1", "e@2", "c")}
-    depth = grid.depths({name: grid.Stage(name, "dvc.yaml", name, ups, (), ()) for name, ups in graph.items()})
+    depth = depths({name: Stage(name, "dvc.yaml", name, ups, (), ()) for name, ups in graph.items()})
     assert depth == {"a": 0, "b@1": 1, "b@2": 1, "c": 1, "e@1": 2, "e@2": 2, "d": 3}
     one = {"num_cpus": 1}
     # b@1 done, e@1 ready: it goes before b@2 and c, which were ready before it; ties by name.
-    assert grid.next_to_submit({"b@2": one, "c": one, "e@1": one}, depth, 0, 1) == ["e@1"]
-    assert grid.next_to_submit({"c": one, "b@2": one, "e@1": one}, depth, 0, 2) == ["e@1", "b@2"]
-    assert grid.next_to_submit({"c": one, "b@2": one}, depth, 1, 1) == []           # the one CPU is taken
-    assert grid.next_to_submit({"c": one, "b@2": one}, depth, 0, 16) == ["b@2", "c"]
+    assert next_to_submit({"b@2": one, "c": one, "e@1": one}, depth, 0, 1) == ["e@1"]
+    assert next_to_submit({"c": one, "b@2": one, "e@1": one}, depth, 0, 2) == ["e@1", "b@2"]
+    assert next_to_submit({"c": one, "b@2": one}, depth, 1, 1) == []           # the one CPU is taken
+    assert next_to_submit({"c": one, "b@2": one}, depth, 0, 16) == ["b@2", "c"]
     # The last one may ask for more than is free (it starts next); with nothing in flight one always goes.
-    assert grid.next_to_submit({"b@2": {"num_cpus": 2}, "c": one}, depth, 1, 2) == ["b@2"]
-    assert grid.next_to_submit({"b@2": {"num_cpus": 4}}, depth, 0, 0) == ["b@2"]
-    assert grid.next_to_submit({}, depth, 0, 2) == []
+    assert next_to_submit({"b@2": {"num_cpus": 2}, "c": one}, depth, 1, 2) == ["b@2"]
+    assert next_to_submit({"b@2": {"num_cpus": 4}}, depth, 0, 0) == ["b@2"]
+    assert next_to_submit({}, depth, 0, 2) == []
 
 
 def test_on_one_cpu_a_cells_next_stage_runs_before_the_cells_still_waiting(tmp_path):
@@ -183,7 +186,7 @@ def test_on_one_cpu_a_cells_next_stage_runs_before_the_cells_still_waiting(tmp_p
     root = make_project(tmp_path / "toy", files=CELLS)
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False, configure_logging=False)
     lines: list[str] = []
-    outcome = grid.run(root, log=lines.append)
+    outcome = grid_run(root, log=lines.append)
     assert outcome.ok and set(outcome.state.values()) == {"ran"}, outcome.errors
     events = [(line.split()[1], "submitted" if line.endswith(" submitted") else "ran")
               for line in lines if line.endswith(" submitted") or " ran on node " in line]
@@ -234,7 +237,7 @@ def test_two_nodes_each_run_cells_in_their_own_workspace_folders(tmp_path):
     try:
         nodes.append(ray_node(temps["worker"], tmp_path / "worker.log", folders["worker"], "--address", address))
         wait_for_nodes(address, 2)
-        outcome = grid.run(root, address=address, log=lambda line: None)
+        outcome = grid_run(root, address=address, log=lambda line: None)
     finally:
         for node in reversed(nodes):
             os.killpg(node.pid, signal.SIGTERM)
@@ -270,7 +273,7 @@ def test_a_worker_killed_mid_cell_is_retried_and_the_grid_completes(tmp_path):
     workspaces = tmp_path / "workspaces"
     result: dict = {}
     runner = threading.Thread(target=lambda: result.update(
-        outcome=grid.run(root, workspaces=str(workspaces), log=lambda line: None)))
+        outcome=grid_run(root, workspaces=str(workspaces), log=lambda line: None)))
     runner.start()
     first_pid = first_attempt_pid(marks)
     worker = next(p for p in psutil.Process(first_pid).parents() if "ray::run_stage" in " ".join(p.cmdline()))
@@ -325,20 +328,20 @@ def test_a_dvc_call_leaves_no_process_behind_in_its_folder(tmp_path):
     import psutil
 
     root = make_project(tmp_path / "toy")
-    assert grid.dvc(root, "status").returncode == 0
+    assert dvc(root, "status").returncode == 0
     assert [p.pid for p in psutil.process_iter(["cwd"]) if p.info["cwd"] == str(root)] == []
 
 
 def test_sweep_deletes_only_the_workspaces_of_processes_that_are_gone(tmp_path):
     gone = subprocess.Popen(["true"])
     gone.wait()
-    dead = tmp_path / (grid.workspace_prefix("b@1", gone.pid) + "abc_12")
-    alive = tmp_path / (grid.workspace_prefix("b@2") + "xyz9")
+    dead = tmp_path / (workspace_prefix("b@1", gone.pid) + "abc_12")
+    alive = tmp_path / (workspace_prefix("b@2") + "xyz9")
     elsewhere = tmp_path / f"b_1-p{gone.pid}-hanother_host-abc_12"  # its process is on a host we cannot see
     other = tmp_path / "not-a-workspace"
     for folder in (dead, alive, elsewhere, other):
         (folder / "sub").mkdir(parents=True)
-    assert grid.sweep(tmp_path) == [dead]
+    assert sweep(tmp_path) == [dead]
     assert sorted(tmp_path.iterdir()) == sorted([alive, elsewhere, other])
 
 
@@ -348,7 +351,7 @@ def test_small_outputs_replace_what_was_there_and_leave_no_staging_behind(tmp_pa
     (tmp_path / "report.md").write_text("old")
     (tmp_path / "gone").mkdir()
     files = {"metrics/old/a.json": b"1", "metrics/old/sub/b.json": b"2", "report.md": b"new"}
-    grid._replace_outs(tmp_path, ("metrics/old", "report.md", "gone"), files)
+    _replace_outs(tmp_path, ("metrics/old", "report.md", "gone"), files)
     assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file()) == [
         "metrics/old/a.json", "metrics/old/sub/b.json", "report.md"]
     assert (tmp_path / "metrics" / "old" / "sub" / "b.json").read_bytes() == b"2"
@@ -372,16 +375,16 @@ def test_bad_input_is_refused_before_anything_runs(tmp_path):
     import ray
 
     root = make_project(tmp_path / "toy")
-    with pytest.raises(grid.GridError, match="--remote: no DVC remote named 'nowhere'"):
-        grid.run(root, remote="nowhere")
-    with pytest.raises(grid.GridError, match="--address: cannot reach the Ray cluster at 127.0.0.1:9"):
-        grid.run(root, address="127.0.0.1:9")  # nothing listens there: refused at once
-    with pytest.raises(grid.GridError, match="--dvcfile: no other/dvc.yaml"):
-        grid.run(root, dvcfile="other/dvc.yaml")
+    with pytest.raises(GridError, match="--remote: no DVC remote named 'nowhere'"):
+        grid_run(root, remote="nowhere")
+    with pytest.raises(GridError, match="--address: cannot reach the Ray cluster at 127.0.0.1:9"):
+        grid_run(root, address="127.0.0.1:9")  # nothing listens there: refused at once
+    with pytest.raises(GridError, match="--dvcfile: no other/dvc.yaml"):
+        grid_run(root, dvcfile="other/dvc.yaml")
     assert not ray.is_initialized() and not (root / "dvc.lock").exists()
-    assert not (root / grid.LOCAL_REMOTE).exists() and not (root / ".dvc" / "config.local").exists()
+    assert not (root / LOCAL_REMOTE).exists() and not (root / ".dvc" / "config.local").exists()
     # A port that takes the connection and never answers, as a hung head node would (on loopback: a test sends
-    # nothing off this machine). The connect probe gives up after grid.CONNECT_TIMEOUT_S; the subprocess
+    # nothing off this machine). The connect probe gives up after CONNECT_TIMEOUT_S; the subprocess
     # timeout fails the check if it ever waits on Ray's own, much longer, retries.
     with socket.socket() as silent:
         silent.bind(("127.0.0.1", 0))
@@ -389,41 +392,41 @@ def test_bad_input_is_refused_before_anything_runs(tmp_path):
         address = "127.0.0.1:%d" % silent.getsockname()[1]
         cli = subprocess.run([sys.executable, "-m", "pepperlift.grid", "run", "--address", address],
                              cwd=root, env=ENV, capture_output=True, text=True,
-                             timeout=grid.CONNECT_TIMEOUT_S + 45)
+                             timeout=CONNECT_TIMEOUT_S + 45)
     assert cli.returncode == 2, cli.stderr
-    assert re.search(rf"error: --address: (no Ray cluster answered at {address} within {grid.CONNECT_TIMEOUT_S} s"
+    assert re.search(rf"error: --address: (no Ray cluster answered at {address} within {CONNECT_TIMEOUT_S} s"
                      rf"|cannot reach the Ray cluster at {address})", cli.stderr), cli.stderr
     shutil.rmtree(root)
 
 
-def stage(key: str) -> grid.Stage:
+def stage(key: str) -> Stage:
     """A stage of the default pipeline as far as its Ray options go: its name."""
-    return grid.Stage(key, "dvc.yaml", key, (), (), ())
+    return Stage(key, "dvc.yaml", key, (), (), ())
 
 
 def test_policy_cells_ask_for_their_cores_capped_at_the_largest_node(smoke_params):
     params = smoke_params.model_copy(update={"policy": smoke_params.policy.model_copy(
         update={"n_envs": 3, "torch_threads": 2})})
-    options = grid.policy_resources(params, [{"CPU": 16.0}, {"CPU": 2.0}])
+    options = policy_resources(params, [{"CPU": 16.0}, {"CPU": 2.0}])
     assert options(stage("train_policy@ddpg-pixels_80x60-0")) == {"num_cpus": 3.0}
     assert options(stage("capture")) == {"num_cpus": float(params.capture.workers)}
     assert options(stage("report")) == {"num_cpus": 1.0}
-    assert grid.policy_resources(params, [{"CPU": 2.0}])(stage("train_policy@td3-rewards15-0")) == {"num_cpus": 2.0}
+    assert policy_resources(params, [{"CPU": 2.0}])(stage("train_policy@td3-rewards15-0")) == {"num_cpus": 2.0}
 
 
 @pytest.mark.parametrize("device, pixel_gpus, vector_gpus", [("cpu", 0, 0), ("auto", 1, 0), ("cuda", 1, 1)])
 def test_policy_cells_ask_for_a_gpu_as_policy_device_says_when_the_cluster_has_one(smoke_params, device,
                                                                                    pixel_gpus, vector_gpus):
     params = smoke_params.model_copy(update={"policy": smoke_params.policy.model_copy(update={"device": device})})
-    options = grid.policy_resources(params, [{"CPU": 2.0}, {"CPU": 4.0, "GPU": 1.0}])
+    options = policy_resources(params, [{"CPU": 2.0}, {"CPU": 4.0, "GPU": 1.0}])
     assert options(stage("train_policy@td3-pixels_80x60-0")).get("num_gpus", 0) == pixel_gpus
     assert options(stage("train_policy@td3-rewards15-0")).get("num_gpus", 0) == vector_gpus
     assert "num_gpus" not in options(stage("evaluate_policy@td3-pixels_80x60-0"))  # policies are evaluated on the CPU
     if device == "cuda":  # a GPU required where there is none: refused before anything runs
-        with pytest.raises(grid.GridError, match="policy.device is cuda but no node of the Ray cluster has a GPU"):
-            grid.policy_resources(params, [{"CPU": 2.0}])
+        with pytest.raises(GridError, match="policy.device is cuda but no node of the Ray cluster has a GPU"):
+            policy_resources(params, [{"CPU": 2.0}])
     else:  # no GPU in the cluster: every cell on the CPU
-        assert "num_gpus" not in grid.policy_resources(params, [{"CPU": 2.0}])(stage("train_policy@td3-pixels_80x60-0"))
+        assert "num_gpus" not in policy_resources(params, [{"CPU": 2.0}])(stage("train_policy@td3-pixels_80x60-0"))
 
 
 GPU_TRAIN = "import os, sys; open(f'model{sys.argv[1]}.txt', 'w').write(os.environ.get('CUDA_VISIBLE_DEVICES', 'unset'))\n"
@@ -439,7 +442,7 @@ def test_a_stage_given_a_gpu_sees_only_that_one_and_the_others_see_none(tmp_path
                     "--num-gpus", "1", "--include-dashboard", "false", "--ray-client-server-port", str(free_port()))
     try:
         wait_for_nodes(f"127.0.0.1:{port}", 1)
-        outcome = grid.run(root, address=f"127.0.0.1:{port}", log=lambda line: None,
+        outcome = grid_run(root, address=f"127.0.0.1:{port}", log=lambda line: None,
                            resources=lambda stage: {"num_cpus": 1, **({"num_gpus": 1} if stage.name == "train@1" else {})})
     finally:
         os.killpg(node.pid, signal.SIGTERM)

@@ -1,8 +1,8 @@
-"""The CPU record that stage metrics carry (pepperlift.host)."""
+"""The CPU record that stage metrics carry (pepperlift.core.host)."""
 
 from __future__ import annotations
 
-from pepperlift.host import cpu
+from pepperlift.core.host import cpu
 
 CPUINFO = """processor\t: 0
 vendor_id\t: AuthenticAMD

@@ -11,9 +11,9 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from pepperlift.evaluation import evaluate, summarize
-from pepperlift.policy import _sb3_arguments
-from pepperlift.representations import RewardHistory
+from pepperlift.rl.evaluation import evaluate, summarize
+from pepperlift.rl.training import _sb3_arguments
+from pepperlift.rl.representations import RewardHistory
 
 
 class ToyReach(gym.Env):

@@ -12,14 +12,15 @@ import numpy as np
 import pytest
 import yaml
 
-from pepperlift.joints import ARM_JOINTS
-from pepperlift.ablation import (aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated,
-                                revalidation_done, winner)
-from pepperlift.env import EnvSettings, env_deviations, make
-from pepperlift.evaluation import Episode, OpenLoopPolicy, evaluate, run_episode, summarize, wilson_interval
-from pepperlift.representations import wrap
-from pepperlift.reward import tempered_probability
-from pepperlift.scene import GrabLiftScene
+from pepperlift.core.joints import ARM_JOINTS
+from pepperlift.reporting.ablation import aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated, revalidation_done, winner
+from pepperlift.rl.env import EnvSettings, env_deviations, make
+from pepperlift.core.stats import wilson_interval
+from pepperlift.rl.evaluation import Episode, evaluate, summarize
+from pepperlift.rl.probing import OpenLoopPolicy, traced_episode
+from pepperlift.rl.representations import wrap
+from pepperlift.reward.model import tempered_probability
+from pepperlift.sim.scene import GrabLiftScene
 
 
 def _settings(base: EnvSettings, arm: dict | None = None, env: dict | None = None) -> EnvSettings:
@@ -66,7 +67,7 @@ def test_predicted_success_ends_the_episode_as_terminal_or_truncated(env_setting
 
 
 def test_action_margin_widens_the_action_so_the_bounds_are_inside_tanh_reach(env_settings):
-    from pepperlift.env import widen_action
+    from pepperlift.rl.env import widen_action
 
     action = np.array([0.95, -0.95, 0.5, 1.0 / 1.1], np.float32)
     assert widen_action(action, 0.0) is action  # off: the action itself, bit for bit
@@ -131,13 +132,43 @@ def test_evaluation_scores_a_scripted_grasp_1_and_holding_still_0(env_settings, 
         grasped = summarize(evaluate(grasp, env, 1, 2, min_episodes=4))  # seeds 2..5
         held = summarize(evaluate(still, env, 1, 2, min_episodes=2))
         seen = []  # on_step sees every step's info, after the step, in order
-        watched = run_episode(grasp, env, 2,
-                              on_step=lambda e, info: seen.append((e is env, bool(info["is_success"]))))
+        watched = traced_episode(grasp, env, 2, lambda e, info: seen.append((e is env, bool(info["is_success"]))))
     finally:
         env.close()
     assert grasped["episodes"] == 4 and grasped["gt_success_rate"] == 1.0
     assert held["episodes"] == 2 and held["gt_success_rate"] == 0.0
     assert seen == [(True, gt) for gt in watched.gt] and watched.gt[-1]
+
+
+def test_the_scripted_demonstrator_replays_its_cycle_each_episode_with_noise_seeded_per_episode(env_settings,
+                                                                                                 smoke_params):
+    from pepperlift.rl.demonstrations import ScriptedDemonstrator, grasp_cycle
+
+    arm = smoke_params.arm.model_copy(update={"action_mode": "reach"})
+    cycle = grasp_cycle(smoke_params.demo, arm)
+    env = make(_settings(env_settings, arm={"action_mode": "reach"}))
+    try:
+        clean = evaluate(ScriptedDemonstrator(cycle, 0.0, 7), env, 1, 2, min_episodes=4)  # seeds 2..5
+        noisy = ScriptedDemonstrator(cycle, 0.05, 7)
+        forward = [noisy.predict(None)[0] for _ in range(3)]
+        noisy.start_episode(9)
+        other_episode = noisy.predict(None)[0]
+        noisy.start_episode(0)
+        again = [noisy.predict(None)[0] for _ in range(3)]
+    finally:
+        env.close()
+    assert summarize(clean)["gt_success_rate"] == 1.0  # the clean grasp lifts, as the open-loop one does
+    first = clean[0]
+    assert first.length <= len(cycle) * 3 and first.gt_success
+    played = ScriptedDemonstrator(cycle, 0.0, 7)
+    played.start_episode(2)
+    assert [played.predict(None)[0].tolist() for _ in range(len(cycle) + 1)] == \
+        [np.float32(c).tolist() for c in cycle + cycle[:1]]  # from its start, then again
+    np.testing.assert_array_equal(forward, again)  # episode 0's noise, whatever ran between
+    assert not np.array_equal(forward[0], other_episode)
+    assert all(np.max(np.abs(a - np.asarray(c, np.float32))) > 0 for a, c in zip(forward, cycle))
+    with pytest.raises(ValueError, match="at least one command"):
+        ScriptedDemonstrator([], 0.0, 0)
 
 
 def test_deviations_name_every_lever_that_is_on(smoke_params):

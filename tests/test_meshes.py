@@ -8,13 +8,13 @@ import sys
 
 import pytest
 
-from pepperlift import meshes
+from pepperlift.sim import meshes
 
 
 def run_cli(args, home, **env):
     environ = {k: v for k, v in os.environ.items() if k not in (meshes.ACCEPT_ENV, meshes.INTERPRETER_ENV)}
     environ.update(HOME=str(home), **env)
-    return subprocess.run([sys.executable, "-m", "pepperlift.meshes", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "pepperlift.sim.meshes", *args], capture_output=True, text=True,
                           stdin=subprocess.DEVNULL, env=environ, timeout=600)
 
 
@@ -39,7 +39,7 @@ def test_check_reports_missing_meshes(tmp_path):
 
 def test_scene_without_meshes_fails_clearly_with_stdin_closed(tmp_path):
     """qiBullet itself would delete ~/.qibullet and block on input(); the scene refuses first."""
-    code = ("from pepperlift.sim import Simulator\n"
+    code = ("from pepperlift.sim.world import Simulator\n"
             "Simulator(240, 10).spawn_pepper()\n")
     environ = dict(os.environ, HOME=str(tmp_path))
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

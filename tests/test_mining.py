@@ -1,4 +1,4 @@
-"""The second classifier round's search for hard frames (pepperlift.mining) and the model choice."""
+"""The second classifier round's search for hard frames (pepperlift.capture.mining) and the model choice."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import json
 import numpy as np
 from PIL import Image
 
-from pepperlift.dataset import load_split, read_index
-from pepperlift.mining import KerasScorer, mine_shard
-from pepperlift.reward import choose_classifier
+from pepperlift.core.dataset import load_split, read_index
+from pepperlift.capture.mining import KerasScorer, mine_shard
+from pepperlift.reward.model import choose_classifier
 
 from conftest import SIZE, SOURCE
 

@@ -1,4 +1,4 @@
-"""The numerical libraries' kernels are pinned in every stage (pepperlift.numerics, called by stages/common.py)."""
+"""The numerical libraries' kernels are pinned in every stage (pepperlift.core.numerics, called by stages/common.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import subprocess
 import sys
 
 from conftest import ROOT
-from pepperlift.host import cpu
-from pepperlift.numerics import PINNED, in_force, pin
+from pepperlift.core.host import cpu
+from pepperlift.core.numerics import PINNED, in_force, pin
 
 PROBE = """
 import json, os

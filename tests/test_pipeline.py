@@ -57,8 +57,8 @@ def test_metrics_show_is_a_small_headline_table_with_finite_values(repo):
 
 
 def test_results_have_the_full_schema_and_the_report_every_cell(repo):
-    from pepperlift.host import TIMING_DIR, cpu
-    from pepperlift.report import FIGURES, PAPER_LABELS
+    from pepperlift.core.host import TIMING_DIR, cpu
+    from pepperlift.reporting.report import FIGURES, PAPER_LABELS
 
     root = repo["root"]
     params = yaml.safe_load((root / "params.yaml").read_text())
@@ -74,6 +74,10 @@ def test_results_have_the_full_schema_and_the_report_every_cell(repo):
     for algo in params["policy"]["algorithms"]:
         assert f"{algo.upper()} avg. task success %" in report
     assert "†" in report  # smoke cells are all off the paper protocol, and marked
+    # the smoke setting has incremental actions, for which there is no scripted grasp: the control says so
+    scripted = json.loads((root / "metrics" / "scripted.json").read_text())
+    assert scripted["clean"] is None and "action_mode" in scripted["reason"]
+    assert "Scripted demonstrator: none for this profile" in report
     # Where the figures were computed (the kernels differ by CPU) is in each stage's timing file, not in results.
     timing = [root / out for out in lock_outs(root) if out.startswith(f"{TIMING_DIR}/")]
     assert "host" not in results and len(timing) >= len(stage_names(root)) - 8  # all but films, curves, report
@@ -105,9 +109,10 @@ def test_results_have_the_full_schema_and_the_report_every_cell(repo):
 
 
 def test_every_trained_policy_loads_and_acts(repo):
-    from pepperlift.env import EnvSettings
-    from pepperlift.config import parse_params
-    from pepperlift.policy import build_env, load_policy
+    from pepperlift.rl.env import EnvSettings
+    from pepperlift.config.params import parse_params
+    from pepperlift.rl.storage import load_policy
+    from pepperlift.rl.training import build_env
 
     root = repo["root"]
     params = parse_params(yaml.safe_load((root / "params.yaml").read_text()))
@@ -126,12 +131,14 @@ def test_every_trained_policy_loads_and_acts(repo):
 
 
 def test_an_evaluation_param_reruns_only_those_evaluations_and_the_report(own_repo):
-    """A representation's own test-episode count re-runs its evaluation cells and the report, nothing else."""
+    """A representation's own test-episode count re-runs its evaluation cells and the report, and the scripted
+    control (it plays the largest count), nothing else."""
     root = own_repo
     edit_params(root, "evaluation.min_episodes.pca50", 2)
     reran = ran(dvc(root, "repro"))
-    expected = {s for s in stage_names(root) if s.startswith("evaluate_policy@") and "-pca50-" in s} | {"report"}
-    assert reran == expected and len(expected) == 3
+    expected = ({s for s in stage_names(root) if s.startswith("evaluate_policy@") and "-pca50-" in s}
+                | {"evaluate_scripted", "report"})
+    assert reran == expected and len(expected) == 4
 
 
 def test_a_pca_param_reruns_the_representations_and_leaves_only_the_pca_cells_stale(own_repo):
@@ -217,7 +224,7 @@ def test_a_cell_trained_from_demonstrations_is_scored_beside_its_cloned_model(ow
     """With a lever setting that learns from demonstrations (the default profile's), a cell saves its model as it
     was right after them, before any RL step, beside the trained one, and its evaluation scores both on the
     same test episodes: the cloning-only control of the report's controls."""
-    from pepperlift.policy import CLONED_FILE
+    from pepperlift.rl.storage import CLONED_FILE
 
     root = own_repo
     edit_params(root, "policy.setting", yaml.safe_load((ROOT / "params.yaml").read_text())["policy"]["setting"])
@@ -241,8 +248,8 @@ def lock_outs(root: Path) -> dict[str, str]:
 
 def test_a_forced_rerun_writes_the_same_bytes_except_the_timing_files(own_repo):
     """`dvc repro --force` on a copy of the smoke run re-runs every stage, and dvc.lock records the first run's
-    md5 for every output (models, archives, images, JSON) but the timing files (pepperlift.host.TIMING_DIR)."""
-    from pepperlift.host import TIMING_DIR
+    md5 for every output (models, archives, images, JSON) but the timing files (pepperlift.core.host.TIMING_DIR)."""
+    from pepperlift.core.host import TIMING_DIR
 
     root = own_repo
     before = lock_outs(root)

@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from conftest import default_signals
-from pepperlift.grid import status
+from pepperlift.grid.dvc import status
 from pipeline_helpers import (CELL, CELL_ARGS, ENV, dvc, files, ran, ran_or_restored, run,
                               up_to_date)
 

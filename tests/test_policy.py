@@ -11,8 +11,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from pepperlift.policy import (PAPER_TIMESTEPS, POLICY_FILE, CheckpointSelection, EpisodeLog, PolicyError, TrainSpec, build_env,
-                               buffer_size, load_policy, save_policy, torch_device, train_policy)
+from pepperlift.rl.selection import CheckpointSelection
+from pepperlift.rl.spec import PAPER_TIMESTEPS, PolicyError, TrainSpec, torch_device
+from pepperlift.rl.storage import POLICY_FILE, load_policy, save_policy
+from pepperlift.rl.training import EpisodeLog, build_env, buffer_size, train_policy
 
 QUICK = {"learning_starts": 40, "batch_size": 16}
 
@@ -159,7 +161,7 @@ def test_built_env_keeps_numpy_blas_to_one_thread_and_leaves_torch_alone(env_set
 def test_noise_hyperparameters_become_sb3_action_noise():
     from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 
-    from pepperlift.policy import _sb3_arguments
+    from pepperlift.rl.training import _sb3_arguments
 
     space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
     normal = _sb3_arguments({"action_noise_sigma": 0.3, "tau": 0.01}, space)
@@ -173,7 +175,7 @@ def test_noise_hyperparameters_become_sb3_action_noise():
 
 def test_checkpoint_selection_keeps_the_best_scored_actor_and_leaves_training_alone(policy_run, env_settings,
                                                                                     resources):
-    from pepperlift.evaluation import evaluate, summarize
+    from pepperlift.rl.evaluation import evaluate, summarize
 
     plain_spec, plain_model, plain_log, plain_summary, _ = policy_run
     selection = {"every": 40, "episodes": 2, "seed": 300_000}

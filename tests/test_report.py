@@ -6,8 +6,8 @@ import pytest
 
 import numpy as np
 
-from pepperlift.report import aggregate, best_run, film_seeds, filmstrip, table_markdown, training_curve
-from pepperlift.stats import wilson_interval
+from pepperlift.reporting.report import aggregate, best_run, film_seeds, filmstrip, table_markdown, training_curve
+from pepperlift.core.stats import wilson_interval
 
 
 def _evaluation(seed: int, gt: float, task: float, reward: float, representation: str = "rewards15") -> dict:
@@ -46,6 +46,25 @@ def test_the_controls_pool_every_seeds_test_episodes_with_the_cloned_actors_on_t
     plain = aggregate([_evaluation(0, 0.5, 50.0, 1.0)], ["td3"], ["rewards15"])["td3-rewards15"]
     assert set(plain["controls"]) == {"full"}  # no demonstrations, no cloning-only control
     assert "of 100 / –" in table_markdown({"td3-rewards15": plain}, ["td3"], ["rewards15"])
+
+
+def test_the_scripted_control_joins_every_cell_and_the_report_says_so():
+    from pepperlift.reporting.report import scripted_text
+
+    scripted = {"sigma": 0.03, "clean": {"gt_success_rate": 0.99, "gt_success_ci95": [0.95, 0.998], "episodes": 100,
+                                         "avg_reward": 1.0},
+                "noisy": {"gt_success_rate": 0.8, "gt_success_ci95": [0.71, 0.87], "episodes": 100}}
+    cells = aggregate([_evaluation(0, 0.9, 80.0, 1.0), _evaluation(0, 0.5, 40.0, 0.5, "pca50")], ["td3"],
+                      ["rewards15", "pca50"], scripted)
+    for cell in cells.values():
+        assert cell["controls"]["scripted"] == {"gt_success_rate": 0.99, "gt_success_ci95": [0.95, 0.998],
+                                                "episodes": 100}
+        assert cell["controls"]["scripted_noisy"]["gt_success_rate"] == 0.8
+    assert "0.990 [0.950, 0.998] of 100 clean, 0.800 [0.710, 0.870] of 100" in scripted_text(scripted)
+    none = {"clean": None, "noisy": None, "reason": "demonstrations need arm.action_mode reach or delta"}
+    assert set(aggregate([_evaluation(0, 0.9, 80.0, 1.0)], ["td3"], ["rewards15"], none)["td3-rewards15"]
+               ["controls"]) == {"full"}
+    assert "none for this profile (demonstrations need" in scripted_text(none)
 
 
 def test_best_run_breaks_ties_on_task_success_then_reward_then_the_lowest_seed():

@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from conftest import smoke_copy
-from pepperlift.host import TIMING_DIR
+from pepperlift.core.host import TIMING_DIR
 
 pytestmark = pytest.mark.scaleout
 

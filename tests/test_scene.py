@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pepperlift.joints import ARM_JOINTS
-from pepperlift.demo import filmstrip, run_grab_and_lift
-from pepperlift.io import png_bytes
-from pepperlift.scene import GrabLiftScene
-from pepperlift.task import CubeState, WorldState, is_success
+from pepperlift.core.joints import ARM_JOINTS
+from pepperlift.sim.demo import filmstrip, run_grab_and_lift
+from pepperlift.core.io import png_bytes
+from pepperlift.sim.scene import GrabLiftScene
+from pepperlift.sim.task import CubeState, WorldState, is_success
 
 
 def fresh_scene(params) -> GrabLiftScene:
@@ -30,7 +30,7 @@ def test_scene_loads_with_both_cubes_on_the_table(scene):
 
 def test_the_geometry_params_are_checked_against_is_the_simulators(scene):
     """config's table, cube, shoulder and reach figures (what bad scene params are refused with) as measured."""
-    from pepperlift.config import ARM_REACH, CUBE_EDGE, RIGHT_SHOULDER_XY, TABLE_TOP_SIZE
+    from pepperlift.config.scene import ARM_REACH, CUBE_EDGE, RIGHT_SHOULDER_XY, TABLE_TOP_SIZE
 
     low, high = (np.asarray(v) for v in scene.sim.aabb("table"))
     np.testing.assert_allclose(high[:2] - low[:2], TABLE_TOP_SIZE, atol=1e-3)
@@ -107,6 +107,33 @@ def test_commands_map_to_range_ends_and_joints_move_at_constant_speed(scene):
     assert half == pytest.approx(speed * 0.5, rel=0.1)
 
 
+def test_an_open_hand_speed_moves_the_arm_faster_only_while_the_hand_is_open(smoke_params):
+    """``arm.open_hand_speed``: the arm joints move at it where the hand is open before and after (it holds
+    nothing), at ``joint_speed`` where the hand is closed or closing; the reach lasts as long as that speed needs
+    (measured over 0.1 s of steady motion)."""
+    fast = 3.0 * smoke_params.arm.joint_speed
+    arm_config = smoke_params.arm.model_copy(update={"open_hand_speed": fast})
+    with GrabLiftScene(smoke_params.scene, smoke_params.camera, arm_config, smoke_params.grasp) as world:
+        world.reset(np.random.default_rng(0))
+        arm, hz = world.arm, world.config.physics_hz
+        pitch, hand = ARM_JOINTS.index("RShoulderPitch"), ARM_JOINTS.index("RHand")
+        moved = {}
+        for opening in (arm.high[hand], arm.low[hand]):  # open, then closed
+            world.arm.teleport([*arm.angles()[:hand], opening, *arm.angles()[hand + 1:]])
+            start = arm.angles()
+            target = start.copy()
+            target[pitch] = start[pitch] - 1.0  # raise the arm by 1 rad, away from the table
+            assert arm.travel_seconds(target) == pytest.approx(1.0 / (fast if opening == arm.high[hand]
+                                                                      else smoke_params.arm.joint_speed))
+            arm.drive(target)
+            world.sim.step(hz // 10)  # past the motor's ~0.03 s of acceleration: then at constant speed
+            before = arm.angles()[pitch]
+            world.sim.step(hz // 10)
+            moved[float(opening)] = before - arm.angles()[pitch]
+        assert moved[float(arm.high[hand])] == pytest.approx(fast * 0.1, rel=0.15)
+        assert moved[float(arm.low[hand])] == pytest.approx(smoke_params.arm.joint_speed * 0.1, rel=0.15)
+
+
 def test_scripted_grab_and_lift_satisfies_the_predicate(scene, smoke_params):
     frames = run_grab_and_lift(scene, smoke_params.demo, np.random.default_rng(smoke_params.seed))
     assert not frames[0].success
@@ -147,7 +174,7 @@ def _revolute_joints(world: GrabLiftScene) -> set[str]:
 
 
 def test_fixed_unused_joints_leave_the_arm_and_fingers_movable_and_the_view_nearly_unchanged(smoke_params):
-    from pepperlift.robot import MOVABLE_JOINT_PREFIXES
+    from pepperlift.sim.robot import MOVABLE_JOINT_PREFIXES
 
     assert smoke_params.scene.fixed_unused_joints
     full_scene = smoke_params.scene.model_copy(update={"fixed_unused_joints": False})
@@ -169,8 +196,8 @@ def test_fixed_unused_joints_leave_the_arm_and_fingers_movable_and_the_view_near
 
 
 def test_fixed_joint_urdf_is_shared_and_rejects_unknown_joints(tmp_path):
-    from pepperlift.meshes import require_installed
-    from pepperlift.sim import fixed_joint_urdf
+    from pepperlift.sim.meshes import require_installed
+    from pepperlift.sim.world import fixed_joint_urdf
 
     source = require_installed() / "pepper.urdf"
     one = fixed_joint_urdf(source, ("RShoulder",), {"HeadYaw": -0.15}, tmp_path)
@@ -188,13 +215,13 @@ def test_fixed_joint_urdf_is_shared_and_rejects_unknown_joints(tmp_path):
 
 
 def test_fixed_joint_urdf_leaves_no_staging_file_when_the_write_fails(tmp_path, monkeypatch):
-    from pepperlift.meshes import require_installed
-    from pepperlift.sim import fixed_joint_urdf
+    from pepperlift.sim.meshes import require_installed
+    from pepperlift.sim.world import fixed_joint_urdf
 
     def refuse(*_):
         raise OSError("disk full")
 
-    monkeypatch.setattr("pepperlift.sim.os.replace", refuse)
+    monkeypatch.setattr("pepperlift.sim.world.os.replace", refuse)
     with pytest.raises(OSError, match="disk full"):
         fixed_joint_urdf(require_installed() / "pepper.urdf", ("RShoulder",), {"HeadYaw": 0.25}, tmp_path)
     assert list(tmp_path.iterdir()) == []
