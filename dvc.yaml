@@ -120,6 +120,9 @@ stages:
           cache: false
       - metrics/timing/classifier/e${item.epochs}-b${item.batch_size}.json:
           cache: false
+      # dvclive's summary beside the curves (as train_policy declares its own).
+      - reports/classifier/e${item.epochs}-b${item.batch_size}/metrics.json:
+          cache: false
     plots:
       - reports/classifier/e${item.epochs}-b${item.batch_size}/plots/metrics:
           cache: false
@@ -620,6 +623,81 @@ stages:
           cache: false
       - metrics/timing/scripted.json:
           cache: false
+
+  # The paper's protocol (policy.paper_protocol: SB3 defaults) beside some cells, at their budget, on their test
+  # episodes: the paper_protocol control of the report (an empty policy.paper_protocol.representations = none).
+  paper_protocol:
+    matrix:
+      algo: ${policy.algorithms}
+      representation: ${policy.paper_protocol.representations}
+      seed: ${policy.paper_protocol.seeds}
+    cmd: python stages/paper_protocol.py --algo ${item.algo} --representation ${item.representation} --seed ${item.seed}
+    deps:
+      - stages/paper_protocol.py
+      - stages/common.py
+      - pepperlift/config/base.py
+      - pepperlift/config/learning.py
+      - pepperlift/config/params.py
+      - pepperlift/config/scene.py
+      - pepperlift/core/artifacts.py
+      - pepperlift/core/dataset.py
+      - pepperlift/core/host.py
+      - pepperlift/core/io.py
+      - pepperlift/core/joints.py
+      - pepperlift/core/numerics.py
+      - pepperlift/core/stats.py
+      - pepperlift/core/timing.py
+      - pepperlift/features/encoders.py
+      - pepperlift/features/pca.py
+      - pepperlift/reward/classifier.py
+      - pepperlift/reward/model.py
+      - pepperlift/rl/demonstrations.py
+      - pepperlift/rl/env.py
+      - pepperlift/rl/evaluation.py
+      - pepperlift/rl/representations.py
+      - pepperlift/rl/selection.py
+      - pepperlift/rl/spec.py
+      - pepperlift/rl/storage.py
+      - pepperlift/rl/training.py
+      - pepperlift/sim/meshes.py
+      - pepperlift/sim/robot.py
+      - pepperlift/sim/scene.py
+      - pepperlift/sim/task.py
+      - pepperlift/sim/world.py
+      - pepperlift/sim/assets
+      - models/reward
+      - models/representations/${item.representation}
+    params:
+      - scene
+      - camera
+      - arm
+      - grasp
+      - env
+      - reward.runtime
+      - policy.timesteps.${item.representation}
+      - policy.hyperparameters
+      - policy.demonstrations
+      - policy.selection
+      - policy.n_envs
+      - policy.replay_buffer_gb
+      - policy.torch_threads
+      - policy.device
+      - policy.paper_protocol
+      - ablation.settings.${policy.paper_protocol.setting}
+      - evaluation.timesteps
+      - evaluation.seed
+      - evaluation.min_episodes.${item.representation}
+    outs:
+      - models/paper_protocol/${item.algo}-${item.representation}-s${item.seed}
+      - metrics/eval/paper_protocol/${item.algo}-${item.representation}-s${item.seed}.json:
+          cache: false
+      - metrics/timing/eval/paper_protocol/${item.algo}-${item.representation}-s${item.seed}.json:
+          cache: false
+    plots:
+      - reports/eval/paper_protocol/${item.algo}-${item.representation}-s${item.seed}.csv:
+          cache: false
+          x: episode
+          y: reward
 
   report:
     cmd: python stages/report.py

@@ -108,6 +108,10 @@ policy:
     bc_weight: 1.0
     per_representation: {}
   selection: {every: 0, episodes: 20, seed: 300000}
+  paper_protocol:
+    setting: sb3_defaults
+    representations: [rewards15]
+    seeds: [0]
 evaluation:
   timesteps: 500
   min_episodes: {pixels_320x240: 20, pixels_160x120: 20, pixels_80x60: 20, embeddings: 20,

@@ -158,6 +158,10 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
     every: 0               # training steps between scored checkpoints (and the last one); 0 = off (paper: last actor)
     episodes: 20           # deterministic episodes per checkpoint
     seed: 300000           # their resets: seed + k (neither the test nor the validation seeds)
+  paper_protocol:          # the paper's protocol beside some cells: Table 1's paper_protocol control (stage paper_protocol)
+    setting: sb3_defaults  # the lever setting they train with (sb3_defaults: SB3's defaults, no demonstrations)
+    representations: [rewards15]  # at the grid's budget, on the grid's test episodes; [] = off
+    seeds: [0]
 
 evaluation:                # deterministic actions in fresh episodes seeded evaluation.seed + k
   timesteps: 500           # the paper: 10000

@@ -7,13 +7,14 @@ import sys
 
 import yaml
 
-from common import ROOT, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.reporting.ablation import aggregate, dep_hash, markdown, out_hash, parse_revalidation, revalidated, revalidation_done, winner
 from pepperlift.core.io import atomic_write_bytes, write_json
 
 
 def main() -> None:
     params = load_params()
+    exit_cleanly_on_sigterm()
     cfg = params.ablation
     names = [f"{s}-{a}-{cfg.representation}-s{seed}" for s in cfg.run for a in cfg.algorithms for seed in cfg.seeds]
     paths = {name: ROOT / "metrics" / "ablation" / f"{name}.json" for name in names}
@@ -61,18 +62,19 @@ def main() -> None:
               "`dvc repro export_reward` makes it", file=sys.stderr)
         raise SystemExit(2) from None
     reward_model["md5"] = current
-    write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
-                                                   "validation_seed": cfg.validation_seed, "chosen": chosen,
-                                                   "trained": params.policy.setting, "reward_model": reward_model,
-                                                   "revalidation": {"episodes": episodes, "settings": settings,
-                                                                    "left_out": left_out, "pending": pending,
-                                                                    "done": done},
-                                                   "rows": rows, "missing": missing})
-    text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed, missing,
-                    trained=params.policy.setting, left_out=left_out, pending=pending, done=done)
-    text += (f"Today's reward model: {reward_model['config']}, round {reward_model.get('round', 1)} "
-             f"({reward_model.get('mined_frames', 0)} mined hard frames), md5 {(current or 'unrecorded')[:8]}.\n")
-    atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())
+    with all_or_nothing([], [ROOT / "metrics" / "ablation.json", ROOT / "reports" / "ablation.md"]):
+        write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
+                                                       "validation_seed": cfg.validation_seed, "chosen": chosen,
+                                                       "trained": params.policy.setting, "reward_model": reward_model,
+                                                       "revalidation": {"episodes": episodes, "settings": settings,
+                                                                        "left_out": left_out, "pending": pending,
+                                                                        "done": done},
+                                                       "rows": rows, "missing": missing})
+        text = markdown(rows, chosen, cfg.representation, cfg.timesteps, cfg.validation_seed, missing,
+                        trained=params.policy.setting, left_out=left_out, pending=pending, done=done)
+        text += (f"Today's reward model: {reward_model['config']}, round {reward_model.get('round', 1)} "
+                 f"({reward_model.get('mined_frames', 0)} mined hard frames), md5 {(current or 'unrecorded')[:8]}.\n")
+        atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())
     print(text)
 
 

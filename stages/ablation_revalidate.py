@@ -14,12 +14,12 @@ import time
 
 import yaml
 
-from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.reporting.ablation import parse_revalidation
 from pepperlift.core.artifacts import ArtifactError
 from pepperlift.rl.env import EnvSettings
 from pepperlift.rl.evaluation import evaluate, summarize
-from pepperlift.core.host import write_timing
+from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
 from pepperlift.rl.spec import ALGORITHMS, grid_params
 from pepperlift.rl.storage import load_policy
@@ -66,14 +66,16 @@ def main() -> None:
     first = summarize(played[:own["episodes"]])
     matches = all(first[key] == own[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
                                                      "disagreement_rate", "avg_reward", "mean_episode_length"))
-    write_json(ROOT / "metrics" / "ablation_revalidation" / f"{cell}.json", {
-        "cell": cell, "setting": args.setting, "algorithm": args.algo, "seed": args.seed,
-        "validation": {"seed": cfg.validation_seed, **validation},
-        "gt_failures": [e.seed for e in played if not e.gt_success],
-        "disagreements": [e.seed for e in played if e.gt_success != e.ended_on_success],
-        "matches_cell_validation": matches,
-    })
-    write_timing(ROOT, f"ablation_revalidation/{cell}", {"seconds": round(time.perf_counter() - start, 1)})
+    outputs = [ROOT / "metrics" / "ablation_revalidation" / f"{cell}.json", timing_file(ROOT, f"ablation_revalidation/{cell}")]
+    with all_or_nothing([], outputs):
+        write_json(ROOT / "metrics" / "ablation_revalidation" / f"{cell}.json", {
+            "cell": cell, "setting": args.setting, "algorithm": args.algo, "seed": args.seed,
+            "validation": {"seed": cfg.validation_seed, **validation},
+            "gt_failures": [e.seed for e in played if not e.gt_success],
+            "disagreements": [e.seed for e in played if e.gt_success != e.ended_on_success],
+            "matches_cell_validation": matches,
+        })
+        write_timing(ROOT, f"ablation_revalidation/{cell}", {"seconds": round(time.perf_counter() - start, 1)})
     print(f"{cell}: validation GT success {validation['gt_success_rate']:.3f} {validation['gt_success_ci95']} "
           f"(predicted {validation['predicted_success_rate']:.3f}, disagreement {validation['disagreement_rate']:.3f}) "
           f"over {validation['episodes']} episodes; its first {own['episodes']} "

@@ -13,9 +13,9 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.capture.sessions import SHEET_NAME, capture_session
-from pepperlift.core.host import write_timing
+from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import staged_folder, write_json
 
 OUT = ROOT / "data" / "capture"
@@ -32,24 +32,26 @@ def main() -> None:
     for leftover in OUT.parent.glob(".capture.*"):  # from a run killed with SIGKILL
         shutil.rmtree(leftover, ignore_errors=True)
     start = time.perf_counter()
-    with staged_folder(OUT, prefix=".capture.") as staging:
-        jobs = [(params, session, str(staging)) for session in range(params.capture.sessions)]
-        workers = min(params.capture.workers, len(jobs))
-        with multiprocessing.get_context("spawn").Pool(workers) as pool:
-            summaries = list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc="capture sessions", unit="session"))
-    elapsed = time.perf_counter() - start
-    images = sum(s["success"] + s["failure"] for s in summaries)
-    shutil.copyfile(OUT / "session_00" / SHEET_NAME, ROOT / "reports" / "capture_contact_sheet_session_00.png")
-    write_json(ROOT / "metrics" / "capture.json", {
-        "images": images,
-        "success": sum(s["success"] for s in summaries),
-        "failure": sum(s["failure"] for s in summaries),
-        "sessions": [{key: value for key, value in s.items() if key != "seconds"} for s in summaries],
-        "workers": workers,
-        "resolution": [params.camera.width, params.camera.height],
-    })
-    write_timing(ROOT, "capture", {"seconds": round(elapsed, 1), "images_per_second": round(images / elapsed, 2),
-                                   "session_seconds": [s["seconds"] for s in summaries]})
+    sheet = ROOT / "reports" / "capture_contact_sheet_session_00.png"
+    with all_or_nothing([OUT], [sheet, ROOT / "metrics" / "capture.json", timing_file(ROOT, "capture")]):
+        with staged_folder(OUT, prefix=".capture.") as staging:
+            jobs = [(params, session, str(staging)) for session in range(params.capture.sessions)]
+            workers = min(params.capture.workers, len(jobs))
+            with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                summaries = list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc="capture sessions", unit="session"))
+        elapsed = time.perf_counter() - start
+        images = sum(s["success"] + s["failure"] for s in summaries)
+        shutil.copyfile(OUT / "session_00" / SHEET_NAME, sheet)
+        write_json(ROOT / "metrics" / "capture.json", {
+            "images": images,
+            "success": sum(s["success"] for s in summaries),
+            "failure": sum(s["failure"] for s in summaries),
+            "sessions": [{key: value for key, value in s.items() if key != "seconds"} for s in summaries],
+            "workers": workers,
+            "resolution": [params.camera.width, params.camera.height],
+        })
+        write_timing(ROOT, "capture", {"seconds": round(elapsed, 1), "images_per_second": round(images / elapsed, 2),
+                                       "session_seconds": [s["seconds"] for s in summaries]})
     print(f"captured {images} images in {elapsed:.0f} s ({images / elapsed:.1f} images/s) into {OUT}")
 
 

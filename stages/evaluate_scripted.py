@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
-from pepperlift.core.host import write_timing
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
+from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
 from pepperlift.rl.demonstrations import ScriptedDemonstrator, grasp_cycle
 from pepperlift.rl.env import EnvSettings, make
@@ -34,8 +34,9 @@ def main() -> None:
         cycle = grasp_cycle(params.demo, params.arm, demos.aim, params.env.action_margin)
     except ValueError as error:
         record.update(clean=None, noisy=None, reason=str(error))
-        write_json(ROOT / "metrics" / "scripted.json", record)
-        write_timing(ROOT, "scripted", {"seconds": 0.0})
+        with all_or_nothing([], [ROOT / "metrics" / "scripted.json", timing_file(ROOT, "scripted")]):
+            write_json(ROOT / "metrics" / "scripted.json", record)
+            write_timing(ROOT, "scripted", {"seconds": 0.0})
         print(f"scripted control: none ({error})")
         return
     start = time.perf_counter()
@@ -50,8 +51,9 @@ def main() -> None:
     finally:
         env.close()
     record["cycle"] = cycle
-    write_json(ROOT / "metrics" / "scripted.json", record)
-    write_timing(ROOT, "scripted", {"seconds": round(time.perf_counter() - start, 1)})
+    with all_or_nothing([], [ROOT / "metrics" / "scripted.json", timing_file(ROOT, "scripted")]):
+        write_json(ROOT / "metrics" / "scripted.json", record)
+        write_timing(ROOT, "scripted", {"seconds": round(time.perf_counter() - start, 1)})
 
 
 if __name__ == "__main__":

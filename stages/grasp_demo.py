@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 
-from common import ROOT, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.sim.demo import filmstrip, run_grab_and_lift
-from pepperlift.core.host import write_timing
+from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json, write_png
 from pepperlift.sim.scene import GrabLiftScene
 
@@ -31,6 +31,7 @@ def main() -> None:
     parser.add_argument("--out", default=str(ROOT / "reports" / "grasp_filmstrip.png"))
     args = parser.parse_args()
     params = load_params()
+    exit_cleanly_on_sigterm()
     with GrabLiftScene(params.scene, params.camera, params.arm, params.grasp) as scene:
         if args.seed is not None:
             frames = run_grab_and_lift(scene, params.demo, np.random.default_rng(args.seed), miss=args.miss)
@@ -43,15 +44,18 @@ def main() -> None:
         trials = [run_grab_and_lift(scene, params.demo, np.random.default_rng(params.seed + i))[-1].success
                   for i in range(params.demo.trials)]
         elapsed = time.perf_counter() - start
-    write_png(ROOT / "reports" / "grasp_filmstrip.png", filmstrip(grab))
-    write_png(ROOT / "reports" / "grasp_miss_filmstrip.png", filmstrip(miss))
-    write_json(ROOT / "metrics" / "grasp_demo.json", {
-        "grab": episode_summary(grab),
-        "deliberate_miss": episode_summary(miss),
-        "scripted_success_rate": sum(trials) / len(trials),
-        "scripted_trials": len(trials),
-    })
-    write_timing(ROOT, "grasp_demo", {"seconds": round(elapsed, 2)})
+    outputs = [ROOT / "reports" / "grasp_filmstrip.png", ROOT / "reports" / "grasp_miss_filmstrip.png",
+               ROOT / "metrics" / "grasp_demo.json", timing_file(ROOT, "grasp_demo")]
+    with all_or_nothing([], outputs):
+        write_png(ROOT / "reports" / "grasp_filmstrip.png", filmstrip(grab))
+        write_png(ROOT / "reports" / "grasp_miss_filmstrip.png", filmstrip(miss))
+        write_json(ROOT / "metrics" / "grasp_demo.json", {
+            "grab": episode_summary(grab),
+            "deliberate_miss": episode_summary(miss),
+            "scripted_success_rate": sum(trials) / len(trials),
+            "scripted_trials": len(trials),
+        })
+        write_timing(ROOT, "grasp_demo", {"seconds": round(elapsed, 2)})
     print(f"grab success {grab[-1].success}, miss success {miss[-1].success}, "
           f"scripted success rate {sum(trials)}/{len(trials)}")
 

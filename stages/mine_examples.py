@@ -11,9 +11,9 @@ import argparse
 import multiprocessing
 import time
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.core.io import staged_folder
-from pepperlift.core.host import write_timing
+from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
 from pepperlift.capture.mining import mine_shard
 from pepperlift.reward.model import choose_classifier, classifier_runs
@@ -34,18 +34,19 @@ def main() -> None:
     model_path = ROOT / "models" / "classifier" / chosen / "model.keras"
     shards = min(params.mining.workers, max(1, params.mining.episodes))
     start = time.perf_counter()
-    with staged_folder(OUT) as staging:
-        jobs = [(params, model_path, shard, staging / f"session_{shard:02d}") for shard in range(shards)]
-        with multiprocessing.get_context("spawn").Pool(shards) as pool:
-            summaries = pool.map(_run, jobs)
-    totals = {key: sum(s[key] for s in summaries) for key in ("frames_kept", "negative", "positive", "false_positives")}
-    scored = params.mining.episodes * params.mining.steps
-    write_json(ROOT / "metrics" / "mining.json", {
-        "round1_classifier": chosen, "episodes": params.mining.episodes, "frames_scored": scored, **totals,
-        "round1_false_positive_rate": round(totals["false_positives"] / scored, 6) if scored else 0.0,
-        "shards": summaries,
-    })
-    write_timing(ROOT, "mining", {"seconds": round(time.perf_counter() - start, 1)})
+    with all_or_nothing([OUT], [ROOT / "metrics" / "mining.json", timing_file(ROOT, "mining")]):
+        with staged_folder(OUT) as staging:
+            jobs = [(params, model_path, shard, staging / f"session_{shard:02d}") for shard in range(shards)]
+            with multiprocessing.get_context("spawn").Pool(shards) as pool:
+                summaries = pool.map(_run, jobs)
+        totals = {key: sum(s[key] for s in summaries) for key in ("frames_kept", "negative", "positive", "false_positives")}
+        scored = params.mining.episodes * params.mining.steps
+        write_json(ROOT / "metrics" / "mining.json", {
+            "round1_classifier": chosen, "episodes": params.mining.episodes, "frames_scored": scored, **totals,
+            "round1_false_positive_rate": round(totals["false_positives"] / scored, 6) if scored else 0.0,
+            "shards": summaries,
+        })
+        write_timing(ROOT, "mining", {"seconds": round(time.perf_counter() - start, 1)})
     print(f"mined {totals['frames_kept']} frames scored >= {params.mining.min_probability} by {chosen} "
           f"({totals['false_positives']} false positives) from {scored} frames into {OUT}")
 

@@ -1,7 +1,7 @@
 """Stage report: the paper's Table 1 beside ours, plots, and where each representation's filmstrips are.
 
-Reads only small committed files and the reward model's manifest: metrics/eval/<cell>.json, metrics/scripted.json and
-reports/eval/<cell>.csv of every grid cell, each cell's training log (reports/policies/<cell>/plots), and
+Reads only small committed files and the reward model's manifest: metrics/eval/<cell>.json, metrics/scripted.json,
+metrics/eval/paper_protocol/<cell>.json of the paper-protocol controls and reports/eval/<cell>.csv of every grid cell, each cell's training log (reports/policies/<cell>/plots), and
 models/reward/manifest.json. No policy is loaded, so a cell evaluated and committed never has to be
 trained again for the report. Writes metrics/results.json, metrics/headline/<algo>-<representation>.json
 (what `dvc metrics show` prints), reports/results.md and reports/results/*.png|csv. The filmstrips
@@ -14,7 +14,7 @@ import argparse
 import csv
 import json
 
-from common import ROOT, exit_cleanly_on_sigterm, fail, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, fail, load_params
 from pepperlift.core.io import atomic_write_bytes, staged_folder, write_json
 from pepperlift.rl.spec import PAPER_TIMESTEPS, TrainSpec, grid_params
 from pepperlift.reporting.report import (aggregate, best_run, curves_plot, film_seeds, headline, results_markdown,
@@ -55,9 +55,12 @@ def main() -> None:
     try:
         evaluations = [json.loads((ROOT / "metrics" / "eval" / f"{s.name}.json").read_text()) for s in specs]
         scripted = json.loads((ROOT / "metrics" / "scripted.json").read_text())
+        paper_protocol = [json.loads((ROOT / "metrics" / "eval" / "paper_protocol" / f"{a}-{r}-s{s}.json").read_text())
+                          for a in cfg.algorithms for r in cfg.paper_protocol.representations
+                          for s in cfg.paper_protocol.seeds]
     except (OSError, ValueError) as error:
         fail(f"cannot read an evaluation: {error}")
-    cells = aggregate(evaluations, cfg.algorithms, cfg.representations, scripted)
+    cells = aggregate(evaluations, cfg.algorithms, cfg.representations, scripted, paper_protocol)
 
     try:
         training = [(spec, training_curve(ROOT / "reports" / "policies" / spec.name / "plots" / "metrics"))
@@ -67,25 +70,29 @@ def main() -> None:
                    for spec in specs]
     except (OSError, KeyError, ValueError) as error:
         fail(f"cannot read a training log or test episodes: {error}")
-    curves_plot(_by_representation(training), cfg.representations, OUT / "training_curves.png",
-                "Training: episode reward", "timesteps")
-    curves_plot(_by_representation(testing), cfg.representations, OUT / "test_curves.png",
-                "Testing (deterministic actions): episode reward", "test episode")
-    success_plot(cells, cfg.algorithms, cfg.representations, OUT / "success_by_representation.png")
-    atomic_write_bytes(OUT / "success_by_representation.csv", success_csv(cells))
+    outputs = [ROOT / "reports" / "results.md", ROOT / "metrics" / "results.json",
+               *(OUT / name for name in ("success_by_representation.csv", "training_curves.png", "test_curves.png",
+                                         "success_by_representation.png"))]
+    with all_or_nothing([ROOT / "metrics" / "headline"], outputs):
+        curves_plot(_by_representation(training), cfg.representations, OUT / "training_curves.png",
+                    "Training: episode reward", "timesteps")
+        curves_plot(_by_representation(testing), cfg.representations, OUT / "test_curves.png",
+                    "Testing (deterministic actions): episode reward", "test episode")
+        success_plot(cells, cfg.algorithms, cfg.representations, OUT / "success_by_representation.png")
+        atomic_write_bytes(OUT / "success_by_representation.csv", success_csv(cells))
 
-    filmed = _filmed(params, evaluations, episodes)
-    reward_model = reward_model_summary(json.loads((ROOT / "models" / "reward" / "manifest.json").read_text()))
-    write_json(ROOT / "metrics" / "results.json", {
-        "profile": params.profile, "setting": cfg.setting, "cells": cells, "filmstrips": filmed, "reward_model": reward_model,
-        "evaluation_timesteps": params.evaluation.timesteps, "paper_timesteps": PAPER_TIMESTEPS,
-        "cells_off_paper_protocol": sum(not c["paper_protocol"] for c in cells.values()),
-    })
-    with staged_folder(ROOT / "metrics" / "headline") as staging:
-        for name, cell in cells.items():
-            write_json(staging / f"{name}.json", headline(cell))
-    text = results_markdown(params, cells, filmed, reward_model, PAPER_TIMESTEPS, scripted)
-    atomic_write_bytes(ROOT / "reports" / "results.md", text.encode())
+        filmed = _filmed(params, evaluations, episodes)
+        reward_model = reward_model_summary(json.loads((ROOT / "models" / "reward" / "manifest.json").read_text()))
+        write_json(ROOT / "metrics" / "results.json", {
+            "profile": params.profile, "setting": cfg.setting, "cells": cells, "filmstrips": filmed, "reward_model": reward_model,
+            "evaluation_timesteps": params.evaluation.timesteps, "paper_timesteps": PAPER_TIMESTEPS,
+            "cells_off_paper_protocol": sum(not c["paper_protocol"] for c in cells.values()),
+        })
+        with staged_folder(ROOT / "metrics" / "headline") as staging:
+            for name, cell in cells.items():
+                write_json(staging / f"{name}.json", headline(cell))
+        text = results_markdown(params, cells, filmed, reward_model, PAPER_TIMESTEPS, scripted)
+        atomic_write_bytes(ROOT / "reports" / "results.md", text.encode())
     print(text)
 
 

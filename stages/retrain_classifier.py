@@ -16,10 +16,10 @@ import sys
 
 import numpy as np
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.reward.classifier import predict_logits, save_model, scores, success_probability, train
 from pepperlift.core.dataset import DatasetError, Split, load_split, read_index
-from pepperlift.core.host import write_timing
+from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import staged_folder, write_json
 from pepperlift.capture.mining import audit
 from pepperlift.reward.model import choose_classifier, classifier_runs
@@ -51,33 +51,34 @@ def main() -> None:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
 
-    with staged_folder(OUT) as staging:
-        if "mined" in splits:
-            train_split = Split(np.concatenate([splits["train"].images, splits["mined"].images]),
-                                np.concatenate([splits["train"].labels, splits["mined"].labels]),
-                                splits["train"].files + splits["mined"].files)
-            model, _, seconds = train(train_split, splits["val"], size, epochs, batch_size, cfg.learning_rate,
-                                      params.seed)
-            save_model(model, staging / "model.keras")
-            results = {split: scores(data.labels, success_probability(predict_logits(model, data.images)))
-                       for split, data in splits.items()}
-        else:
-            shutil.copyfile(ROOT / "models" / "classifier" / chosen / "model.keras", staging / "model.keras")
-            seconds, results = 0.0, {split: runs[chosen][split] for split in ("train", "val", "test")}
-        audits = {}
-        if params.mining.audit_episodes:
-            jobs = [(params, path, params.mining.audit_episodes) for path in
-                    (ROOT / "models" / "classifier" / chosen / "model.keras", staging / "model.keras")]
-            with multiprocessing.get_context("spawn").Pool(2) as pool:
-                audits = dict(zip(("round1", "round2"), pool.map(_audit, jobs)))
-
-    write_json(ROOT / "metrics" / "classifier_round2.json", {
-        "config": {"name": chosen, "epochs": epochs, "batch_size": batch_size, "learning_rate": cfg.learning_rate},
-        "mined_frames": int(len(splits["mined"].labels)) if "mined" in splits else 0,
-        "round1": {"val": runs[chosen]["val"], "test": runs[chosen]["test"], "audit": audits.get("round1")},
-        "round2": {**results, "audit": audits.get("round2")},
-    })
-    write_timing(ROOT, "classifier_round2", {"train_seconds": round(seconds, 1)})
+    outputs = [ROOT / "metrics" / "classifier_round2.json", timing_file(ROOT, "classifier_round2")]
+    with all_or_nothing([OUT], outputs):
+        with staged_folder(OUT) as staging:
+            if "mined" in splits:
+                train_split = Split(np.concatenate([splits["train"].images, splits["mined"].images]),
+                                    np.concatenate([splits["train"].labels, splits["mined"].labels]),
+                                    splits["train"].files + splits["mined"].files)
+                model, _, seconds = train(train_split, splits["val"], size, epochs, batch_size, cfg.learning_rate,
+                                          params.seed)
+                save_model(model, staging / "model.keras")
+                results = {split: scores(data.labels, success_probability(predict_logits(model, data.images)))
+                           for split, data in splits.items()}
+            else:
+                shutil.copyfile(ROOT / "models" / "classifier" / chosen / "model.keras", staging / "model.keras")
+                seconds, results = 0.0, {split: runs[chosen][split] for split in ("train", "val", "test")}
+            audits = {}
+            if params.mining.audit_episodes:
+                jobs = [(params, path, params.mining.audit_episodes) for path in
+                        (ROOT / "models" / "classifier" / chosen / "model.keras", staging / "model.keras")]
+                with multiprocessing.get_context("spawn").Pool(2) as pool:
+                    audits = dict(zip(("round1", "round2"), pool.map(_audit, jobs)))
+        write_json(ROOT / "metrics" / "classifier_round2.json", {
+            "config": {"name": chosen, "epochs": epochs, "batch_size": batch_size, "learning_rate": cfg.learning_rate},
+            "mined_frames": int(len(splits["mined"].labels)) if "mined" in splits else 0,
+            "round1": {"val": runs[chosen]["val"], "test": runs[chosen]["test"], "audit": audits.get("round1")},
+            "round2": {**results, "audit": audits.get("round2")},
+        })
+        write_timing(ROOT, "classifier_round2", {"train_seconds": round(seconds, 1)})
     summary = ", ".join(f"{name} {a['false_positives']}/{a['frames_scored']} FP" for name, a in audits.items())
     print(f"round 2 of {chosen}: val {results['val']['accuracy']:.4f}, test {results['test']['accuracy']:.4f}; "
           f"search audit: {summary or 'off'}")

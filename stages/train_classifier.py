@@ -9,10 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from common import ROOT, exit_cleanly_on_sigterm, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.reward.classifier import predict_logits, save_model, scores, success_probability, train
 from pepperlift.core.dataset import DatasetError, load_split
-from pepperlift.core.host import write_timing
+from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import staged_folder, write_json
 
 
@@ -47,19 +47,21 @@ def main() -> None:
     name = config_name(args.epochs, args.batch_size)
     model_dir = ROOT / "models" / "classifier" / name
     live_dir = ROOT / "reports" / "classifier" / name
-    with staged_folder(live_dir) as live_staging, staged_folder(model_dir) as model_staging:
-        with Live(dir=str(live_staging), save_dvc_exp=False, dvcyaml=None, report=None) as live:
-            model, history, seconds = train(splits["train"], splits["val"], size, args.epochs, args.batch_size,
-                                            cfg.learning_rate, params.seed, live)
-        results = {split: scores(data.labels, success_probability(predict_logits(model, data.images)))
-                   for split, data in splits.items()}
-        save_model(model, model_staging / "model.keras")
-    write_json(ROOT / "metrics" / "classifier" / f"{name}.json", {
-        "config": {"epochs": args.epochs, "batch_size": args.batch_size, "learning_rate": cfg.learning_rate},
-        **results,
-        "history": {key: [round(float(v), 6) for v in values] for key, values in history.items()},
-    })
-    write_timing(ROOT, f"classifier/{name}", {"train_seconds": round(seconds, 1)})
+    metrics = ROOT / "metrics" / "classifier" / f"{name}.json"
+    with all_or_nothing([model_dir, live_dir], [metrics, timing_file(ROOT, f"classifier/{name}")]):
+        with staged_folder(live_dir) as live_staging, staged_folder(model_dir) as model_staging:
+            with Live(dir=str(live_staging), save_dvc_exp=False, dvcyaml=None, report=None) as live:
+                model, history, seconds = train(splits["train"], splits["val"], size, args.epochs, args.batch_size,
+                                                cfg.learning_rate, params.seed, live)
+            results = {split: scores(data.labels, success_probability(predict_logits(model, data.images)))
+                       for split, data in splits.items()}
+            save_model(model, model_staging / "model.keras")
+        write_json(metrics, {
+            "config": {"epochs": args.epochs, "batch_size": args.batch_size, "learning_rate": cfg.learning_rate},
+            **results,
+            "history": {key: [round(float(v), 6) for v in values] for key, values in history.items()},
+        })
+        write_timing(ROOT, f"classifier/{name}", {"train_seconds": round(seconds, 1)})
     print(f"{name}: val accuracy {results['val']['accuracy']:.4f}, test accuracy {results['test']['accuracy']:.4f}")
 
 

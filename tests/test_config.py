@@ -142,11 +142,25 @@ def test_unknown_registry_names_are_rejected_by_the_grid_naming_the_key(default_
     raw = broken(default_raw, path, value)
     if path == "policy.representations":
         raw = broken(broken(raw, "policy.extra_seeds.representations", []), "evaluation.filmstrip_representations", [])
+        raw = broken(raw, "policy.paper_protocol.representations", [])
         raw["policy"]["timesteps"]["pixels_1x1"] = 10
         raw["evaluation"]["min_episodes"]["pixels_1x1"] = 1
     params = parse_params(raw)  # the schema accepts any name
     with pytest.raises(ConfigError) as error:
         grid_params(params)
+    assert f"params.yaml: {key}" in str(error.value)
+
+
+@pytest.mark.parametrize("path, value, key", [
+    ("policy.paper_protocol.representations", ["pixels_1x1"],
+     "policy.paper_protocol: representations ['pixels_1x1'] are not in policy.representations"),
+    ("policy.paper_protocol.seeds", [0, 0], "policy.paper_protocol: seeds [0, 0] must be distinct"),
+    ("policy.paper_protocol.setting", "sb3_default", "policy.paper_protocol.setting: 'sb3_default' is not in "
+                                                     "ablation.settings"),
+])
+def test_a_bad_paper_protocol_control_names_its_key(default_raw, path, value, key):
+    with pytest.raises(ConfigError) as error:
+        parse_params(broken(default_raw, path, value))
     assert f"params.yaml: {key}" in str(error.value)
 
 

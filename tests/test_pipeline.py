@@ -73,6 +73,27 @@ def test_results_have_the_full_schema_and_the_report_every_cell(repo):
             assert cell["paper"] is not None and cell["paper_protocol"] is False and cell["deviations"]
     for algo in params["policy"]["algorithms"]:
         assert f"{algo.upper()} avg. task success %" in report
+        assert f"{algo.upper()} GT, all seeds: full / cloning only / paper protocol" in report
+    # The paper-protocol control (stage paper_protocol). The smoke grid itself trains with its setting
+    # (sb3_defaults), so the control is the very same training (setting, budget, seed) and scores exactly as the
+    # cell does on the same test episodes; the cells without one have none.
+    control = params["policy"]["paper_protocol"]
+    assert control["setting"] == params["policy"]["setting"] == "sb3_defaults" and control["representations"]
+    for algo in params["policy"]["algorithms"]:
+        for rep in params["policy"]["representations"]:
+            controls = results["cells"][f"{algo}-{rep}"]["controls"]
+            if rep not in control["representations"]:
+                assert "paper_protocol" not in controls
+                continue
+            assert controls["paper_protocol"]["setting"] == "sb3_defaults"
+            assert {k: v for k, v in controls["paper_protocol"].items() if k not in ("setting", "train_timesteps")} \
+                == controls["full"]
+            for seed in control["seeds"]:
+                record = json.loads((root / "metrics" / "eval" / "paper_protocol" / f"{algo}-{rep}-s{seed}.json").read_text())
+                cell = json.loads((root / "metrics" / "eval" / f"{algo}-{rep}-s{seed}.json").read_text())
+                assert {k: record[k] for k in FIGURES} == {k: cell[k] for k in FIGURES}
+                assert (root / "reports" / "eval" / "paper_protocol" / f"{algo}-{rep}-s{seed}.csv").read_bytes() == \
+                    (root / "reports" / "eval" / f"{algo}-{rep}-s{seed}.csv").read_bytes()
     assert "†" in report  # smoke cells are all off the paper protocol, and marked
     # the smoke setting has incremental actions, for which there is no scripted grasp: the control says so
     scripted = json.loads((root / "metrics" / "scripted.json").read_text())

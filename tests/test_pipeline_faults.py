@@ -7,6 +7,7 @@ reproduced smoke pipeline (``own_repo``; see tests/test_pipeline.py).
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -206,3 +207,106 @@ def test_truncated_image_is_a_clear_error_listing_the_file(own_repo):
                  str(batch), check=False, timeout=300)
     assert result.returncode == 2 and image.name in result.stderr and "Traceback" not in result.stderr
     assert files(root) == before  # no model, curve, metrics or staging folder written, none removed
+
+
+# Every stage but the policy training (its own checks above), by the prefix of its name in the smoke pipeline,
+# with the output it writes last: "timing" for its file under metrics/timing/, None where its one output is a
+# folder that appears whole (a staging folder renamed).
+LAST_WRITE = {
+    "grasp_demo": "timing",
+    "capture": "timing",
+    "train_classifier@": "timing",
+    "mine_examples": "timing",
+    "retrain_classifier": "timing",
+    "export_reward": "reports/reward/configs.csv",
+    "reward_curve": "reports/reward/scripted_episode.png",
+    "prepare_representation@": None,
+    "evaluate_policy@": "timing",
+    "film_policy@": None,
+    "evaluate_scripted": "timing",
+    "report": "reports/results.md",
+}
+
+
+def _stage(root: Path, prefix: str) -> tuple[str, list[str], list[str]]:
+    """The first smoke stage whose name starts with ``prefix``: its name, its command (the venv's Python) and
+    its outputs as dvc.yaml declares them (plots and metrics too)."""
+    from dvc.repo import Repo
+
+    with Repo(str(root)) as repo:
+        stage = next(s for s in repo.index.stages if s.addressing == prefix
+                     or prefix.endswith("@") and s.addressing.startswith(prefix))
+        command, outs = stage.cmd.split(), [str(out.def_path) for out in stage.outs]
+    assert command[0] == "python"
+    return stage.addressing, [sys.executable, *command[1:]], outs
+
+
+def _leftovers(root: Path, outs: list[str]) -> list[Path]:
+    """Staging folders and temporary files the stage's writes would leave beside its outputs."""
+    return [path for out in outs for path in (root / out).parent.glob(f".{Path(out).name}.*")]
+
+
+def _remove(root: Path, outs: list[str]) -> None:
+    """What DVC does before it runs a stage: its outputs deleted."""
+    for out in outs:
+        path = root / out
+        shutil.rmtree(path) if path.is_dir() else path.unlink(missing_ok=True)
+
+
+@pytest.mark.parametrize("prefix", [p for p, last in LAST_WRITE.items() if last])
+def test_a_stage_failing_at_its_last_write_leaves_none_of_its_outputs(own_repo, prefix):
+    """The stage runs as DVC runs it (its outputs deleted first) with its last output's path taken by a folder:
+    it writes its other outputs, fails at that one, and removes them all; nothing else changes."""
+    root = own_repo
+    name, command, outs = _stage(root, prefix)
+    last = next(out for out in outs if out.startswith("metrics/timing/")) if LAST_WRITE[prefix] == "timing" \
+        else LAST_WRITE[prefix]
+    assert last in outs, f"{last} is not an output of {name}"
+    expected = {path: digest for path, digest in files(root).items() if not _within(path, outs)}
+    _remove(root, outs)
+    (root / last).mkdir(parents=True)
+    result = run(root, *command, check=False, timeout=900)
+    (root / last).rmdir()
+    assert result.returncode != 0, f"{name} did not fail:\n{result.stdout[-2000:]}"
+    assert "IsADirectoryError" in result.stderr or "Is a directory" in result.stderr, result.stderr[-2000:]
+    assert [out for out in outs if (root / out).exists()] == [], f"{name} left some of its outputs"
+    assert _leftovers(root, outs) == []
+    assert files(root) == expected
+
+
+@pytest.mark.parametrize("prefix", list(LAST_WRITE))
+def test_sigterm_during_a_stage_leaves_none_of_its_outputs(own_repo, prefix):
+    """SIGTERM as soon as the stage can take it (its handler installed, read from /proc): it exits 143 without
+    a traceback, leaves no output, staging folder or worker process, and changes nothing else."""
+    import psutil
+
+    root = own_repo
+    name, command, outs = _stage(root, prefix)
+    expected = {path: digest for path, digest in files(root).items() if not _within(path, outs)}
+    _remove(root, outs)
+    process = subprocess.Popen(command, cwd=root, env=ENV, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, start_new_session=True, preexec_fn=default_signals)
+
+    def handles_sigterm() -> bool:
+        try:
+            line = next(l for l in Path(f"/proc/{process.pid}/status").read_text().splitlines()
+                        if l.startswith("SigCgt:"))
+        except (OSError, StopIteration):
+            return False
+        return bool(int(line.split()[1], 16) & (1 << (signal.SIGTERM - 1)))
+
+    deadline = time.time() + 300
+    while process.poll() is None and not handles_sigterm() and time.time() < deadline:
+        time.sleep(0.05)
+    assert process.poll() is None, f"{name} ended before it took SIGTERM: {process.communicate()[1][-2000:]}"
+    children = [child.pid for child in psutil.Process(process.pid).children(recursive=True)]
+    process.send_signal(signal.SIGTERM)
+    stdout, stderr = process.communicate(timeout=180)
+    assert process.returncode == 128 + signal.SIGTERM, f"{name}: {process.returncode}\n{stderr[-2000:]}"
+    assert b"Traceback" not in stderr, stderr[-2000:]
+    assert [out for out in outs if (root / out).exists()] == [] and _leftovers(root, outs) == []
+    assert files(root) == expected
+    deadline = time.time() + 30
+    while _alive([str(pid) for pid in children]) and time.time() < deadline:
+        time.sleep(0.2)
+    assert _alive([str(pid) for pid in children]) == []

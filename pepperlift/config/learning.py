@@ -197,6 +197,17 @@ class ExtraSeedsConfig(Strict):
     seeds: tuple[int, ...]
 
 
+class PaperProtocolConfig(Strict):
+    """The paper's protocol beside the grid (Table 1's ``paper_protocol`` control): for each algorithm and each of
+    ``representations`` x ``seeds``, a policy trained with the lever setting ``setting`` (``sb3_defaults``: SB3's
+    defaults, no demonstrations, no checkpoint selection) at the grid's budget for that representation, scored
+    on the grid's test episodes. ``representations: []`` = off."""
+
+    setting: str = Field(description="the lever setting of ablation.settings these policies train with")
+    representations: tuple[str, ...] = Field(description="of policy.representations; [] = no such control")
+    seeds: tuple[int, ...] = Field(min_length=1)
+
+
 class PolicyConfig(Strict):
     """Policy training: the algorithm x representation x seed grid and its budgets."""
 
@@ -218,6 +229,9 @@ class PolicyConfig(Strict):
     extra_seeds: ExtraSeedsConfig
     selection: SelectionConfig = Field(default_factory=lambda: SelectionConfig(every=0, episodes=20, seed=300_000),
                                        description="keep the best checkpoint by predicted success (a lever; off)")
+    paper_protocol: PaperProtocolConfig = Field(
+        default_factory=lambda: PaperProtocolConfig(setting="sb3_defaults", representations=(), seeds=(0,)),
+        description="the paper's protocol trained beside some cells as their control (off by default)")
 
     def cells(self) -> list[tuple[str, str, int]]:
         """Every (algorithm, representation, seed) of the grid, extra seeds included."""
@@ -240,6 +254,12 @@ class PolicyConfig(Strict):
         stray = [name for name in extra.representations if name not in self.representations]
         if stray:
             raise ValueError(f"extra_seeds: representations {stray} are not in policy.representations")
+        paper = self.paper_protocol
+        stray = [name for name in paper.representations if name not in self.representations]
+        if stray:
+            raise ValueError(f"paper_protocol: representations {stray} are not in policy.representations")
+        if len(set(paper.seeds)) != len(paper.seeds) or min(paper.seeds) < 0:
+            raise ValueError(f"paper_protocol: seeds {list(paper.seeds)} must be distinct and >= 0")
         missing = [name for name in self.representations if name not in self.timesteps]
         if missing:
             raise ValueError(f"timesteps: no budget for {missing}")

@@ -102,6 +102,9 @@ class Params(Strict):
         if any(not 1 <= n <= 100_000 for n in self.evaluation.min_episodes.values()):
             raise ValueError(f"evaluation.min_episodes: counts must lie in [1, 100000], "
                              f"got {dict(self.evaluation.min_episodes)}")
+        if self.policy.paper_protocol.setting not in self.ablation.settings:
+            raise ValueError(f"policy.paper_protocol.setting: {self.policy.paper_protocol.setting!r} is not in "
+                             f"ablation.settings {sorted(self.ablation.settings)}")
         if self.policy.setting not in self.ablation.settings:
             raise ValueError(f"policy.setting: {self.policy.setting!r} is not in ablation.settings "
                              f"{sorted(self.ablation.settings)}")

@@ -33,7 +33,7 @@ def policy_resources(params, cluster: list[dict]) -> Callable[[Stage], dict]:
 
     def options(stage: Stage) -> dict:
         cpus, gpus = 1.0, 0.0
-        if stage.key.startswith(("train_policy", "ablation_cell")):
+        if stage.key.startswith(("train_policy", "ablation_cell", "paper_protocol")):
             cpus = float(max(policy.n_envs, policy.torch_threads))
             gpus = float(policy.device == "cuda" or (policy.device == "auto" and has_gpu and needs_gpu(stage)))
         elif stage.key.startswith("capture"):

@@ -61,15 +61,19 @@ def pooled(summaries: list[dict]) -> dict:
 SCRIPTED = {"scripted": "clean", "scripted_noisy": "noisy"}
 
 
-def controls(runs: list[dict], scripted: dict | None = None) -> dict:
+def controls(runs: list[dict], scripted: dict | None = None, paper_protocol: list[dict] | None = None) -> dict:
     """What the cell's policies lift (``full``) beside the same models right after their demonstrations, before
     any RL step (``bc_only``, where every seed was trained from demonstrations), each pooled over the seeds' test
-    episodes (the very same episodes for both), and the scripted demonstrator on the first test episodes, clean
-    (``scripted``) and with the demonstrations' noise (``scripted_noisy``), where ``scripted``
-    (``metrics/scripted.json``) has them."""
+    episodes (the very same episodes for both); policies of the same algorithm and representation trained with the
+    paper's protocol (``paper_protocol``: stage paper_protocol's records of this cell, pooled, where there are
+    some); and the scripted demonstrator on the first test episodes, clean (``scripted``) and with the
+    demonstrations' noise (``scripted_noisy``), where ``scripted`` (``metrics/scripted.json``) has them."""
     out = {"full": pooled(runs)}
     if all("bc_only" in run for run in runs):
         out["bc_only"] = pooled([run["bc_only"] for run in runs])
+    if paper_protocol:
+        out["paper_protocol"] = {**pooled(paper_protocol), "setting": paper_protocol[0]["setting"],
+                                 "train_timesteps": sorted({r["train_timesteps"] for r in paper_protocol})}
     for key, variant in SCRIPTED.items():
         figures = (scripted or {}).get(variant)
         if figures:
@@ -77,9 +81,11 @@ def controls(runs: list[dict], scripted: dict | None = None) -> dict:
     return out
 
 
-def aggregate(evaluations: list[dict], algorithms, representations, scripted: dict | None = None) -> dict:
+def aggregate(evaluations: list[dict], algorithms, representations, scripted: dict | None = None,
+              paper_protocol: list[dict] = ()) -> dict:
     """Per (representation, algorithm): mean/std over seeds, the best run, the controls (``scripted``: the
-    scripted demonstrator's record, :func:`controls`), the paper's figures."""
+    scripted demonstrator's record; ``paper_protocol``: stage paper_protocol's records; :func:`controls`), the
+    paper's figures."""
     cells = {}
     for rep in representations:
         for algo in algorithms:
@@ -96,7 +102,8 @@ def aggregate(evaluations: list[dict], algorithms, representations, scripted: di
                 "best": {"seed": best["seed"], **{figure: best[figure] for figure in FIGURES},
                          "gt_success_ci95": best["gt_success_ci95"]},
                 "paper": ({"avg_reward": paper[0], "avg_task_success_pct": paper[1]} if paper else None),
-                "controls": controls(runs, scripted),
+                "controls": controls(runs, scripted, [r for r in paper_protocol
+                                                      if (r["algorithm"], r["representation"]) == (algo, rep)]),
             }
     return cells
 
@@ -122,7 +129,7 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
     for algo in algorithms:
         name = algo.upper()
         header += [f"{name} avg. reward", f"{name} paper", f"{name} avg. task success %", f"{name} paper",
-                   f"{name} GT success rate", f"{name} GT, all seeds: full / cloning only"]
+                   f"{name} GT success rate", f"{name} GT, all seeds: full / cloning only / paper protocol"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for rep in representations:
         row = [PAPER_LABELS.get(rep, rep)]
@@ -140,7 +147,8 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
                            f"{_fmt(stats['std'])}){mark}")
                 if figure in ("avg_reward", "avg_task_success_pct"):
                     row.append(_fmt(paper[figure]) if figure in paper else "–")
-            row.append(" / ".join(_pooled_text(cell["controls"].get(name)) for name in ("full", "bc_only")))
+            row.append(" / ".join(_pooled_text(cell["controls"].get(name))
+                                  for name in ("full", "bc_only", "paper_protocol")))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 
@@ -181,26 +189,63 @@ def training_curve(plots: Path) -> list[tuple[int, float]]:
     return [(int(float(timesteps[step])), float(rewards[step])) for step in sorted(timesteps)]
 
 
+def _budget_label(cells: dict, algorithms, representation: str) -> str:
+    """A tick label: the representation, its training budget(s) and seed count(s) over the algorithms."""
+    steps = sorted({t for a in algorithms for t in cells[f"{a}-{representation}"]["train_timesteps"]})
+    seeds = sorted({len(cells[f"{a}-{representation}"]["seeds"]) for a in algorithms})
+    return (f"{representation}\n{'/'.join(f'{t:,}' for t in steps)} steps, "
+            f"{'/'.join(map(str, seeds))} seed{'s' if seeds != [1] else ''}")
+
+
+CONTROL_MARKERS = {"bc_only": ("v", "cloning only"), "paper_protocol": ("s", "paper protocol")}
+
+
 def success_plot(cells: dict, algorithms, representations, path) -> None:
-    """Bars: average task success (%) and ground-truth success (%) by representation, error bars = std over seeds."""
+    """Left: average task success (%) by representation (bars: mean over seeds, error bars: std), the paper's
+    figure as a black cross on each bar. Right: ground-truth success (%) over every seed's test episodes (bars,
+    95 % Wilson interval), the controls on each bar (cloning only, paper protocol) and the scripted demonstrator
+    as a dashed line. Each tick names the representation's budget and seed count."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    figure, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
     x = np.arange(len(representations))
     width = 0.8 / len(algorithms)
-    for ax, figure_name, title, scale in ((axes[0], "avg_task_success_pct", "Avg. task success (%)", 1.0),
-                                          (axes[1], "gt_success_rate", "Ground-truth success (%)", 100.0)):
-        for i, algo in enumerate(algorithms):
-            means = [cells[f"{algo}-{r}"][figure_name]["mean"] * scale for r in representations]
-            stds = [cells[f"{algo}-{r}"][figure_name]["std"] * scale for r in representations]
-            ax.bar(x + i * width, means, width, yerr=stds, capsize=3, label=algo.upper())
-        ax.set_xticks(x + width * (len(algorithms) - 1) / 2, representations, rotation=30, ha="right")
-        ax.set_title(title)
-        ax.set_ylim(0, 100)
-    axes[0].legend()
+    ticks = [_budget_label(cells, algorithms, r) for r in representations]
+    left, right = axes
+    for i, algo in enumerate(algorithms):
+        at = x + i * width
+        row = [cells[f"{algo}-{r}"] for r in representations]
+        left.bar(at, [c["avg_task_success_pct"]["mean"] for c in row], width,
+                 yerr=[c["avg_task_success_pct"]["std"] for c in row], capsize=3, label=algo.upper())
+        paper = [(a, c["paper"]["avg_task_success_pct"]) for a, c in zip(at, row) if c["paper"]]
+        if paper:
+            left.scatter(*zip(*paper), marker="x", color="black", zorder=3,
+                         label="paper (Table 1)" if i == 0 else None)
+        full = [c["controls"]["full"] for c in row]
+        rates = np.array([f["gt_success_rate"] * 100 for f in full])
+        low = rates - np.array([f["gt_success_ci95"][0] * 100 for f in full])
+        high = np.array([f["gt_success_ci95"][1] * 100 for f in full]) - rates
+        right.bar(at, rates, width, yerr=[low, high], capsize=3, label=f"{algo.upper()} (full setting)")
+        for name, (marker, label) in CONTROL_MARKERS.items():
+            points = [(a, c["controls"][name]["gt_success_rate"] * 100) for a, c in zip(at, row)
+                      if name in c["controls"]]
+            if points:
+                right.scatter(*zip(*points), marker=marker, color="black", facecolor="white", zorder=3,
+                              label=label if i == 0 else None)
+    scripted = next((c["controls"]["scripted"] for c in cells.values() if "scripted" in c["controls"]), None)
+    if scripted:
+        right.axhline(scripted["gt_success_rate"] * 100, color="grey", linestyle="--",
+                      label=f"scripted demonstrator ({scripted['episodes']} episodes)")
+    for ax, title in ((left, "Avg. task success (%), predicted by the reward model"),
+                      (right, "Ground-truth success (%), all seeds' test episodes")):
+        ax.set_xticks(x + width * (len(algorithms) - 1) / 2, ticks, rotation=30, ha="right", fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.set_ylim(0, 128)  # room above 100 % for the legend
+        ax.set_yticks(range(0, 101, 20))
+        ax.legend(fontsize=7, loc="upper left", ncol=3)
     figure.tight_layout()
     _save(figure, path)
 
@@ -302,7 +347,10 @@ def results_markdown(params, cells: dict, filmed: dict, reward_model: dict, pape
         "held, with the best run's 95 % Wilson interval in brackets. GT, all seeds: full / cloning only = GT success "
         "over every seed's test episodes of the trained policies, and of the same models right after their "
         "scripted demonstrations, before any RL step (the same episodes; – where no demonstrations), with the 95 % "
-        "Wilson interval: what RL adds over behaviour cloning. "
+        "Wilson interval: what RL adds over behaviour cloning. Paper protocol = the same algorithm and state "
+        f"trained with setting `{cfg.paper_protocol.setting}` (SB3's defaults, no demonstrations: stage "
+        "`paper_protocol`, `policy.paper_protocol`) at the same budget, on the same test episodes (– where none was "
+        "trained): what the setting's levers add. "
         f"Test episodes per policy: at least {dict(params.evaluation.min_episodes)}.",
         "",
         table_markdown(cells, cfg.algorithms, cfg.representations),
