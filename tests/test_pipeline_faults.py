@@ -233,12 +233,12 @@ def _stage(root: Path, prefix: str) -> tuple[str, list[str], list[str]]:
     its outputs as dvc.yaml declares them (plots and metrics too)."""
     from dvc.repo import Repo
 
-    with Repo(str(root)) as repo:
-        stage = next(s for s in repo.index.stages if s.addressing == prefix
-                     or prefix.endswith("@") and s.addressing.startswith(prefix))
+    with Repo(str(root)) as repo:  # (a stage's `addressing` is relative to the working directory: its name is not)
+        stage = next(s for s in repo.index.stages if Path(s.path) == root / "dvc.yaml" and (
+            s.name == prefix or prefix.endswith("@") and s.name.startswith(prefix)))
         command, outs = stage.cmd.split(), [str(out.def_path) for out in stage.outs]
     assert command[0] == "python"
-    return stage.addressing, [sys.executable, *command[1:]], outs
+    return stage.name, [sys.executable, *command[1:]], outs
 
 
 def _leftovers(root: Path, outs: list[str]) -> list[Path]:
@@ -274,7 +274,13 @@ def test_a_stage_failing_at_its_last_write_leaves_none_of_its_outputs(own_repo, 
     assert files(root) == expected
 
 
-@pytest.mark.parametrize("prefix", list(LAST_WRITE))
+# The smoke stages that still have work to do once their SIGTERM handler is installed: not evaluate_scripted (the
+# smoke setting has no scripted grasp: it writes its record at once) nor a representation without resources.
+SIGTERM_STAGES = [p for p in LAST_WRITE if p not in ("evaluate_scripted", "prepare_representation@")] + [
+    "prepare_representation@pca50"]
+
+
+@pytest.mark.parametrize("prefix", SIGTERM_STAGES)
 def test_sigterm_during_a_stage_leaves_none_of_its_outputs(own_repo, prefix):
     """SIGTERM as soon as the stage can take it (its handler installed, read from /proc): it exits 143 without
     a traceback, leaves no output, staging folder or worker process, and changes nothing else."""
