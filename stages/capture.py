@@ -6,14 +6,13 @@ temporary folder and renamed to data/capture only when every session is complete
 
 from __future__ import annotations
 
-import multiprocessing
 import shutil
 import time
 from pathlib import Path
 
 from tqdm import tqdm
 
-from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params, worker_pool
 from pepperlift.capture.sessions import SHEET_NAME, capture_session
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import staged_folder, write_json
@@ -37,7 +36,7 @@ def main() -> None:
         with staged_folder(OUT, prefix=".capture.") as staging:
             jobs = [(params, session, str(staging)) for session in range(params.capture.sessions)]
             workers = min(params.capture.workers, len(jobs))
-            with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            with worker_pool(workers) as pool:
                 summaries = list(tqdm(pool.imap(_run, jobs), total=len(jobs), desc="capture sessions", unit="session"))
         elapsed = time.perf_counter() - start
         images = sum(s["success"] + s["failure"] for s in summaries)

@@ -54,13 +54,38 @@ def load_cell(description: str | None, then: Callable[[Params], Params], cell: C
         fail(error)
 
 
+_held: list[int] | None = None  # while worker processes start (worker_pool): the SIGTERMs that came meanwhile
+
+
 def exit_cleanly_on_sigterm() -> None:
     """Turn SIGTERM into SystemExit so stages clean up their temporary outputs (as on Ctrl-C)."""
 
     def _handler(signum, frame):
+        if _held is not None:
+            _held.append(signum)
+            return
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _handler)
+
+
+@contextmanager
+def worker_pool(processes: int) -> Iterator:
+    """A ``multiprocessing`` pool of ``processes`` spawned workers, terminated on leaving. A SIGTERM while the
+    workers are being started is held until they are, then acts as usual: cut short mid-start, a worker would be
+    left reading half of its start-up message (an ``EOFError`` traceback of its own after the stage exited)."""
+    import multiprocessing
+
+    global _held
+    _held = []
+    try:
+        pool = multiprocessing.get_context("spawn").Pool(processes)
+    finally:
+        held, _held = _held, None
+    with pool:
+        if held:
+            raise SystemExit(128 + held[0])
+        yield pool
 
 
 @contextmanager

@@ -8,10 +8,9 @@ in a temporary folder and renamed into place when every shard is complete.
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import time
 
-from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params, worker_pool
 from pepperlift.core.io import staged_folder
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
@@ -37,7 +36,7 @@ def main() -> None:
     with all_or_nothing([OUT], [ROOT / "metrics" / "mining.json", timing_file(ROOT, "mining")]):
         with staged_folder(OUT) as staging:
             jobs = [(params, model_path, shard, staging / f"session_{shard:02d}") for shard in range(shards)]
-            with multiprocessing.get_context("spawn").Pool(shards) as pool:
+            with worker_pool(shards) as pool:
                 summaries = pool.map(_run, jobs)
         totals = {key: sum(s[key] for s in summaries) for key in ("frames_kept", "negative", "positive", "false_positives")}
         scored = params.mining.episodes * params.mining.steps

@@ -10,13 +10,12 @@ are those of round 1, so both rounds are scored on the same images; the search o
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import shutil
 import sys
 
 import numpy as np
 
-from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
+from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params, worker_pool
 from pepperlift.reward.classifier import predict_logits, save_model, scores, success_probability, train
 from pepperlift.core.dataset import DatasetError, Split, load_split, read_index
 from pepperlift.core.host import timing_file, write_timing
@@ -70,7 +69,7 @@ def main() -> None:
             if params.mining.audit_episodes:
                 jobs = [(params, path, params.mining.audit_episodes) for path in
                         (ROOT / "models" / "classifier" / chosen / "model.keras", staging / "model.keras")]
-                with multiprocessing.get_context("spawn").Pool(2) as pool:
+                with worker_pool(2) as pool:
                     audits = dict(zip(("round1", "round2"), pool.map(_audit, jobs)))
         write_json(ROOT / "metrics" / "classifier_round2.json", {
             "config": {"name": chosen, "epochs": epochs, "batch_size": batch_size, "learning_rate": cfg.learning_rate},
