@@ -75,16 +75,12 @@ def play_cell(params, policy, episodes: int, seed: int) -> dict:
     """``summarize`` of ``policy``'s deterministic episodes (seeds ``seed + k``, at least ``episodes``) in the
     env of the study's representation (``ablation.representation``)."""
     from pepperlift.rl.env import EnvSettings
-    from pepperlift.rl.evaluation import evaluate, summarize
-    from pepperlift.rl.training import build_env
+    from pepperlift.rl.evaluation import summarize
+    from pepperlift.rl.training import play
 
     representation = params.ablation.representation
-    env = build_env(EnvSettings.from_params(params, ROOT / "models" / "reward"), representation,
-                    ROOT / "models" / "representations" / representation)
-    try:
-        return summarize(evaluate(policy, env, 1, seed, episodes))
-    finally:
-        env.close()
+    return summarize(play(policy, EnvSettings.from_params(params, ROOT / "models" / "reward"), representation,
+                          ROOT / "models" / "representations" / representation, 1, seed, episodes))
 
 
 def probe_record(args: argparse.Namespace, seed: int) -> dict:

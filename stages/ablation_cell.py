@@ -14,12 +14,12 @@ import dataclasses
 
 from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.rl.env import EnvSettings
-from pepperlift.rl.evaluation import evaluate, summarize
+from pepperlift.rl.evaluation import summarize
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
 from pepperlift.rl.spec import ALGORITHMS, TrainSpec, grid_params
 from pepperlift.rl.storage import save_policy
-from pepperlift.rl.training import TIMING_KEYS, build_env, first_gt_success, train_policy
+from pepperlift.rl.training import TIMING_KEYS, first_gt_success, play, train_policy
 
 
 def main() -> None:
@@ -45,11 +45,8 @@ def main() -> None:
         model, log, summary = train_policy(spec, settings, resource, progress=lambda steps, episodes: print(
             f"{cell}: {steps} steps, {episodes} episodes", flush=True))
         save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
-        env = build_env(settings, cfg.representation, resource)
-        try:
-            episodes = evaluate(model, env, 1, cfg.validation_seed, cfg.validation_episodes)
-        finally:
-            env.close()
+        episodes = play(model, settings, cfg.representation, resource, 1, cfg.validation_seed,
+                        cfg.validation_episodes)
         validation = summarize(episodes)
         write_json(metrics, {
             "cell": cell, "setting": args.setting, "overrides": cfg.settings[args.setting],

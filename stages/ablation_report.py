@@ -62,8 +62,9 @@ def main() -> None:
               "`dvc repro export_reward` makes it", file=sys.stderr)
         raise SystemExit(2) from None
     reward_model["md5"] = current
-    with all_or_nothing([], [ROOT / "metrics" / "ablation.json", ROOT / "reports" / "ablation.md"]):
-        write_json(ROOT / "metrics" / "ablation.json", {"representation": cfg.representation, "timesteps": cfg.timesteps,
+    study, report = ROOT / "metrics" / "ablation.json", ROOT / "reports" / "ablation.md"
+    with all_or_nothing([], [study, report]):
+        write_json(study, {"representation": cfg.representation, "timesteps": cfg.timesteps,
                                                        "validation_seed": cfg.validation_seed, "chosen": chosen,
                                                        "trained": params.policy.setting, "reward_model": reward_model,
                                                        "revalidation": {"episodes": episodes, "settings": settings,
@@ -74,7 +75,7 @@ def main() -> None:
                         trained=params.policy.setting, left_out=left_out, pending=pending, done=done)
         text += (f"Today's reward model: {reward_model['config']}, round {reward_model.get('round', 1)} "
                  f"({reward_model.get('mined_frames', 0)} mined hard frames), md5 {(current or 'unrecorded')[:8]}.\n")
-        atomic_write_bytes(ROOT / "reports" / "ablation.md", text.encode())
+        atomic_write_bytes(report, text.encode())
     print(text)
 
 

@@ -18,12 +18,12 @@ from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, fail, load_par
 from pepperlift.reporting.ablation import parse_revalidation
 from pepperlift.core.artifacts import ArtifactError
 from pepperlift.rl.env import EnvSettings
-from pepperlift.rl.evaluation import evaluate, summarize
+from pepperlift.rl.evaluation import summarize
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
 from pepperlift.rl.spec import ALGORITHMS, grid_params
 from pepperlift.rl.storage import load_policy
-from pepperlift.rl.training import build_env
+from pepperlift.rl.training import play
 
 REVALIDATION = ROOT / "ablation" / "revalidation.yaml"
 
@@ -54,21 +54,18 @@ def main() -> None:
         model, manifest = load_policy(ROOT / "models" / "ablation" / cell)
         if manifest.get("algorithm") != args.algo:
             fail(f"models/ablation/{cell}: its manifest names algorithm {manifest.get('algorithm')!r}, not {args.algo!r}")
-        env = build_env(settings_env, cfg.representation, ROOT / "models" / "representations" / cfg.representation)
-        try:
-            start = time.perf_counter()
-            played = evaluate(model, env, 1, cfg.validation_seed, episodes)
-        finally:
-            env.close()
+        start = time.perf_counter()
+        played = play(model, settings_env, cfg.representation, ROOT / "models" / "representations" / cfg.representation,
+                      1, cfg.validation_seed, episodes)
     except ArtifactError as error:
         fail(error)
     validation = summarize(played)
     first = summarize(played[:own["episodes"]])
     matches = all(first[key] == own[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
                                                      "disagreement_rate", "avg_reward", "mean_episode_length"))
-    outputs = [ROOT / "metrics" / "ablation_revalidation" / f"{cell}.json", timing_file(ROOT, f"ablation_revalidation/{cell}")]
-    with all_or_nothing([], outputs):
-        write_json(ROOT / "metrics" / "ablation_revalidation" / f"{cell}.json", {
+    record = ROOT / "metrics" / "ablation_revalidation" / f"{cell}.json"
+    with all_or_nothing([], [record, timing_file(ROOT, f"ablation_revalidation/{cell}")]):
+        write_json(record, {
             "cell": cell, "setting": args.setting, "algorithm": args.algo, "seed": args.seed,
             "validation": {"seed": cfg.validation_seed, **validation},
             "gt_failures": [e.seed for e in played if not e.gt_success],

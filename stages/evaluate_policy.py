@@ -14,7 +14,7 @@ import time
 from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, fail, load_cell
 from pepperlift.core.artifacts import ArtifactError
 from pepperlift.rl.env import EnvSettings
-from pepperlift.rl.evaluation import episodes_csv, evaluate, summarize
+from pepperlift.rl.evaluation import cell_figures, episodes_csv, evaluate, summarize
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import atomic_write_bytes, write_json
 from pepperlift.rl.spec import grid_cell, grid_params
@@ -42,15 +42,12 @@ def main() -> None:
         fail(error)
     finally:
         env.close()
-    summary = {"cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation,
-               "seed": spec.seed, "train_timesteps": manifest["timesteps"],
-               "paper_protocol": not spec.deviations(), "deviations": spec.deviations(), **summarize(episodes),
-               **controls}
-    outputs = [ROOT / "reports" / "eval" / f"{spec.name}.csv", ROOT / "metrics" / "eval" / f"{spec.name}.json",
-               timing_file(ROOT, f"eval/{spec.name}")]
-    with all_or_nothing([], outputs):
-        atomic_write_bytes(ROOT / "reports" / "eval" / f"{spec.name}.csv", episodes_csv(episodes))
-        write_json(ROOT / "metrics" / "eval" / f"{spec.name}.json", summary)
+    summary = {**cell_figures(spec, manifest["timesteps"], episodes), **controls}
+    episodes_file = ROOT / "reports" / "eval" / f"{spec.name}.csv"
+    metrics = ROOT / "metrics" / "eval" / f"{spec.name}.json"
+    with all_or_nothing([], [episodes_file, metrics, timing_file(ROOT, f"eval/{spec.name}")]):
+        atomic_write_bytes(episodes_file, episodes_csv(episodes))
+        write_json(metrics, summary)
         write_timing(ROOT, f"eval/{spec.name}", {"seconds": round(time.perf_counter() - start, 1)})
     print(f"{spec.name}: avg reward {summary['avg_reward']:.3f}, avg task success {summary['avg_task_success_pct']:.2f} %,"
           f" GT success {summary['gt_success_rate']:.3f} over {summary['episodes']} episodes")

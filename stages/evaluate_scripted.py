@@ -22,6 +22,8 @@ from pepperlift.rl.env import EnvSettings, make
 from pepperlift.rl.evaluation import evaluate, summarize
 from pepperlift.rl.spec import grid_params
 
+SCRIPTED = ROOT / "metrics" / "scripted.json"
+
 
 def main() -> None:
     argparse.ArgumentParser(description=__doc__).parse_args()  # only --help: the stage reads params.yaml
@@ -34,8 +36,8 @@ def main() -> None:
         cycle = grasp_cycle(params.demo, params.arm, demos.aim, params.env.action_margin)
     except ValueError as error:
         record.update(clean=None, noisy=None, reason=str(error))
-        with all_or_nothing([], [ROOT / "metrics" / "scripted.json", timing_file(ROOT, "scripted")]):
-            write_json(ROOT / "metrics" / "scripted.json", record)
+        with all_or_nothing([], [SCRIPTED, timing_file(ROOT, "scripted")]):
+            write_json(SCRIPTED, record)
             write_timing(ROOT, "scripted", {"seconds": 0.0})
         print(f"scripted control: none ({error})")
         return
@@ -51,8 +53,8 @@ def main() -> None:
     finally:
         env.close()
     record["cycle"] = cycle
-    with all_or_nothing([], [ROOT / "metrics" / "scripted.json", timing_file(ROOT, "scripted")]):
-        write_json(ROOT / "metrics" / "scripted.json", record)
+    with all_or_nothing([], [SCRIPTED, timing_file(ROOT, "scripted")]):
+        write_json(SCRIPTED, record)
         write_timing(ROOT, "scripted", {"seconds": round(time.perf_counter() - start, 1)})
 
 

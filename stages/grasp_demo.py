@@ -44,12 +44,12 @@ def main() -> None:
         trials = [run_grab_and_lift(scene, params.demo, np.random.default_rng(params.seed + i))[-1].success
                   for i in range(params.demo.trials)]
         elapsed = time.perf_counter() - start
-    outputs = [ROOT / "reports" / "grasp_filmstrip.png", ROOT / "reports" / "grasp_miss_filmstrip.png",
-               ROOT / "metrics" / "grasp_demo.json", timing_file(ROOT, "grasp_demo")]
-    with all_or_nothing([], outputs):
-        write_png(ROOT / "reports" / "grasp_filmstrip.png", filmstrip(grab))
-        write_png(ROOT / "reports" / "grasp_miss_filmstrip.png", filmstrip(miss))
-        write_json(ROOT / "metrics" / "grasp_demo.json", {
+    grab_png, miss_png = ROOT / "reports" / "grasp_filmstrip.png", ROOT / "reports" / "grasp_miss_filmstrip.png"
+    metrics = ROOT / "metrics" / "grasp_demo.json"
+    with all_or_nothing([], [grab_png, miss_png, metrics, timing_file(ROOT, "grasp_demo")]):
+        write_png(grab_png, filmstrip(grab))
+        write_png(miss_png, filmstrip(miss))
+        write_json(metrics, {
             "grab": episode_summary(grab),
             "deliberate_miss": episode_summary(miss),
             "scripted_success_rate": sum(trials) / len(trials),

@@ -16,10 +16,10 @@ from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, fail, load_par
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import atomic_write_bytes, write_json
 from pepperlift.rl.env import EnvSettings
-from pepperlift.rl.evaluation import episodes_csv, evaluate, summarize
+from pepperlift.rl.evaluation import cell_figures, episodes_csv
 from pepperlift.rl.spec import TrainSpec, grid_params
 from pepperlift.rl.storage import save_policy
-from pepperlift.rl.training import TIMING_KEYS, build_env, train_policy
+from pepperlift.rl.training import TIMING_KEYS, play, train_policy
 
 
 def main() -> None:
@@ -47,17 +47,10 @@ def main() -> None:
         model, log, summary = train_policy(spec, settings, resource, progress=lambda steps, episodes: print(
             f"paper protocol {spec.name}: {steps} steps, {episodes} episodes", flush=True))
         save_policy(model, model_dir, spec, {"episodes.csv": log.csv()})
-        env = build_env(settings, spec.representation, resource)
-        try:
-            episodes = evaluate(model, env, params.evaluation.timesteps, params.evaluation.seed,
-                                params.evaluation.min_episodes[spec.representation])
-        finally:
-            env.close()
-        record = {"cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation,
-                  "seed": spec.seed, "setting": control.setting, "train_timesteps": summary["timesteps"],
-                  "paper_protocol": not spec.deviations(), "deviations": spec.deviations(),
-                  "train": {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate")},
-                  **summarize(episodes)}
+        episodes = play(model, settings, spec.representation, resource, params.evaluation.timesteps,
+                        params.evaluation.seed, params.evaluation.min_episodes[spec.representation])
+        record = {**cell_figures(spec, summary["timesteps"], episodes), "setting": control.setting,
+                  "train": {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate")}}
         atomic_write_bytes(episodes_file, episodes_csv(episodes))
         write_json(metrics, record)
         write_timing(ROOT, f"eval/paper_protocol/{spec.name}", {key: summary[key] for key in TIMING_KEYS})

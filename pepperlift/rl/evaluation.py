@@ -104,6 +104,16 @@ def summarize(episodes: list[Episode]) -> dict:
     }
 
 
+def cell_figures(spec, train_timesteps: int, episodes: list[Episode]) -> dict:
+    """One trained cell's test figures as metrics/eval files hold them: the cell (a
+    :class:`~pepperlift.rl.spec.TrainSpec`: name, algorithm, representation, seed, protocol deviations), its
+    training budget and :func:`summarize` of ``episodes``."""
+    deviations = spec.deviations()
+    return {"cell": spec.name, "algorithm": spec.algorithm, "representation": spec.representation,
+            "seed": spec.seed, "train_timesteps": train_timesteps, "paper_protocol": not deviations,
+            "deviations": deviations, **summarize(episodes)}
+
+
 def mean(values, digits: int = 6, scale: float = 1) -> float:
     """``scale`` x the mean of ``values``, rounded; 0.0 for no values (a budget too short to end an episode)."""
     return round(float(scale * np.mean(values)), digits) if len(values) else 0.0

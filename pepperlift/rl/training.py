@@ -27,7 +27,7 @@ import numpy as np
 
 from pepperlift.core.io import csv_bytes
 from pepperlift.rl.demonstrations import with_behaviour_cloning
-from pepperlift.rl.evaluation import mean, success_rates
+from pepperlift.rl.evaluation import Episode, evaluate, mean, success_rates
 from pepperlift.rl.selection import CheckpointSelection
 from pepperlift.rl.spec import SB3_DEFAULT_BUFFER, TrainSpec, algorithm_class, torch_device
 
@@ -57,6 +57,17 @@ def build_env(settings, representation: str, resource: Path):
 
     threadpool_limits(limits=1, user_api="blas")
     return wrap(make(settings), representation, resource)
+
+
+def play(model, settings, representation: str, resource: Path, timesteps: int, seed: int,
+         min_episodes: int) -> list[Episode]:
+    """``model``'s deterministic episodes (:func:`~pepperlift.rl.evaluation.evaluate`: seeds ``seed``, ``seed + 1``,
+    ...) in a fresh env of ``representation``, closed after: a cell's test episodes, a control's, a validation's."""
+    env = build_env(settings, representation, resource)
+    try:
+        return evaluate(model, env, timesteps, seed, min_episodes)
+    finally:
+        env.close()
 
 
 def make_vec_env(settings, representation: str, resource: Path, n_envs: int, seed: int):
