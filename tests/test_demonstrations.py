@@ -308,3 +308,41 @@ def test_retry_rolls_add_one_attempt_each_closing_at_its_roll(smoke_params, defa
     raw["policy"]["demonstrations"]["aim"] = {"retry_rolls": [0.2]}
     with pytest.raises(ConfigError, match=r"policy\.demonstrations\.aim\.retry_rolls: \[0\.2\] outside RShoulderRoll.s limits"):
         parse_params(raw)
+
+
+def test_a_policy_learns_to_lift_the_cube_in_the_real_env(smoke_params, default_raw, exported, resources):
+    """PepperGrabLift-v0 itself, with the default profile's lever setting (reach actions, the padded reward history,
+    scripted demonstrations with cloning) at smoke size: on the same ten seeded episodes, ground truth sees the
+    untrained actor lift in none, the actor cloned from the demonstrations and the one after RL in most. The reward
+    model is the unit tests' (the smoke capture, 25 epochs): it ends the scripted grasp at its lift (p ≈ 0.98)."""
+    import dataclasses
+
+    from pepperlift.rl.env import EnvSettings
+    from pepperlift.rl.evaluation import summarize
+    from pepperlift.rl.spec import algorithm_class, grid_params
+    from pepperlift.rl.training import build_env, play
+
+    params = grid_params(smoke_params, default_raw["policy"]["setting"])
+    settings, resource = EnvSettings.from_params(params, exported), resources / "rewards15"
+    base = TrainSpec.from_params(params, "td3", "rewards15", 0)
+    spec = dataclasses.replace(base, timesteps=150, n_envs=1, torch_threads=1, selection={},
+                               demonstrations={**base.demonstrations, "episodes": 10, "bc_steps": 300,
+                                               "critic_steps": 50},
+                               hyperparameters={**base.hyperparameters, "learning_starts": 20, "batch_size": 32})
+
+    def played(model) -> dict:
+        return summarize(play(model, settings, "rewards15", resource, 1, 1000, 10))
+
+    env = build_env(settings, "rewards15", resource)
+    try:
+        untrained = algorithm_class("td3")("MlpPolicy", env, seed=0, device="cpu")
+    finally:
+        env.close()
+    before, cloned = played(untrained), {}
+    model, _, summary = train_policy(spec, settings, resource, on_cloned=lambda m: cloned.update(figures=played(m)))
+    after = played(model)
+    # Measured on these episodes (TD3 seeds 0 and 1, DDPG seed 0): GT success 0 untrained, 0.7 / 0.9 / 0.7 cloned,
+    # 0.6 / 0.9 / 0.8 after 150 steps of RL; the scripted grasp itself lifts in 8 of them.
+    assert before["gt_success_rate"] == 0.0, before
+    assert summary["demonstrations"]["cloned_pairs"] > 0 and summary["gradient_updates"] > 0, summary
+    assert cloned["figures"]["gt_success_rate"] >= 0.4 and after["gt_success_rate"] >= 0.4, (before, cloned, after)

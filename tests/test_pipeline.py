@@ -261,6 +261,44 @@ def test_a_cell_trained_from_demonstrations_is_scored_beside_its_cloned_model(ow
     assert 0 <= summary["bc_only"]["gt_success_rate"] <= 1 and "bc_only" not in summary["bc_only"]
 
 
+def test_the_lever_study_trains_validates_revalidates_and_chooses_on_validation(own_repo):
+    """`dvc repro ablation/dvc.yaml` from scratch on the smoke run, two settings x one algorithm x one seed: each
+    cell trains at the study's budget and plays the validation episodes (never the test ones), the revalidation
+    plays more of them whose first ones are the cell's own, and the report chooses among the settings it ran."""
+    root = own_repo
+    (root / "ablation" / "dvc.lock").unlink(missing_ok=True)  # the default profile's study, as a user starts anew
+    for path, value in (("ablation.run", ["sb3_defaults", "noise"]), ("ablation.algorithms", ["ddpg"]),
+                        ("ablation.seeds", [0]), ("ablation.timesteps", 80), ("ablation.validation_episodes", 2)):
+        edit_params(root, path, value)
+    (root / "ablation" / "revalidation.yaml").write_text(yaml.safe_dump({"revalidation": {"episodes": 3,
+                                                                                          "settings": ["noise"]}}))
+    result = dvc(root, "repro", "ablation/dvc.yaml", timeout=1800)
+    assert ran(result) == {f"ablation/dvc.yaml:{stage}" for stage in (
+        "ablation_cell@sb3_defaults-ddpg-0", "ablation_cell@noise-ddpg-0", "ablation_revalidate@noise-ddpg-0",
+        "ablation_report")}
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    cells = {s: json.loads((root / "metrics" / "ablation" / f"{s}-ddpg-rewards15-s0.json").read_text())
+             for s in ("sb3_defaults", "noise")}
+    for setting, cell in cells.items():
+        assert cell["timesteps"] == 80 and cell["overrides"] == params["ablation"]["settings"][setting]
+        validation = cell["validation"]
+        assert validation["seed"] == params["ablation"]["validation_seed"] != params["evaluation"]["seed"]
+        assert validation["episodes"] == 2 and 0 <= validation["gt_success_rate"] <= 1
+        assert (root / "models" / "ablation" / f"{setting}-ddpg-rewards15-s0" / "manifest.json").exists()
+    assert any("action_noise_sigma=0.3" in note for note in cells["noise"]["deviations"])
+    assert not any("action_noise_sigma" in note for note in cells["sb3_defaults"]["deviations"])
+    again = json.loads((root / "metrics" / "ablation_revalidation" / "noise-ddpg-rewards15-s0.json").read_text())
+    assert again["validation"]["episodes"] == 3 and again["matches_cell_validation"] is True
+    study = json.loads((root / "metrics" / "ablation.json").read_text())
+    assert study["chosen"] in ("sb3_defaults", "noise") and study["timesteps"] == 80 and study["missing"] == []
+    assert set(study["rows"]) == {"sb3_defaults-ddpg", "noise-ddpg"}
+    assert all(row["current_reward_model"] for row in study["rows"].values())
+    assert study["rows"]["noise-ddpg"]["validation_episodes"] == [3]  # the revalidation's, in place of the cell's 2
+    assert study["rows"]["sb3_defaults-ddpg"]["validation_episodes"] == [2]
+    assert study["chosen"] in (root / "reports" / "ablation.md").read_text()
+    assert "up to date" in dvc(root, "status", "ablation/dvc.yaml").stdout
+
+
 def lock_outs(root: Path) -> dict[str, str]:
     """path -> md5 of every output dvc.lock records."""
     stages = yaml.safe_load((root / "dvc.lock").read_text())["stages"]
