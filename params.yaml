@@ -111,7 +111,7 @@ policy:
   paper_protocol:
     setting: sb3_defaults
     representations: [rewards15]
-    seeds: [0]
+    seeds: [0, 1, 2]
 evaluation:
   timesteps: 500
   min_episodes: {pixels_320x240: 20, pixels_160x120: 20, pixels_80x60: 20, embeddings: 20,

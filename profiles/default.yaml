@@ -161,7 +161,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   paper_protocol:          # the paper's protocol beside some cells: Table 1's paper_protocol control (stage paper_protocol)
     setting: sb3_defaults  # the lever setting they train with (sb3_defaults: SB3's defaults, no demonstrations)
     representations: [rewards15]  # at the grid's budget, on the grid's test episodes; [] = off
-    seeds: [0]
+    seeds: [0, 1, 2]
 
 evaluation:                # deterministic actions in fresh episodes seeded evaluation.seed + k
   timesteps: 500           # the paper: 10000

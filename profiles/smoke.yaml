@@ -37,6 +37,7 @@ policy:
   representations: [pixels_80x60, embeddings, pca50, rewards15]
   torch_threads: 1          # tests run two workers on two cores: one thread each
   extra_seeds: {representations: [], seeds: []}
+  paper_protocol: {seeds: [0]}   # the grid's one seed: the control is then the very cell (tested)
   timesteps:                # pixel cells: 10-30 updates after learning_starts (a 320x240 update takes ~1 s)
     pixels_320x240: 60
     pixels_160x120: 60
