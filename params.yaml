@@ -87,14 +87,14 @@ representations:
 policy:
   algorithms: [ddpg, td3]
   representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50,
-    rewards15]
+    rewards15, pca50_rewards15]
   seeds: [0]
   extra_seeds:
     representations: [rewards15]
     seeds: [1, 2, 3, 4]
   setting: reach_pad_demos_aimed_pitch_s03_retry_select
   timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 2500,
-    pca50: 2500, rewards15: 10000}
+    pca50: 2500, rewards15: 10000, pca50_rewards15: 2500}
   hyperparameters: {}
   n_envs: 2
   replay_buffer_gb: 4
@@ -115,7 +115,7 @@ policy:
 evaluation:
   timesteps: 500
   min_episodes: {pixels_320x240: 20, pixels_160x120: 20, pixels_80x60: 20, embeddings: 20,
-    pca50: 20, rewards15: 100}
+    pca50: 20, rewards15: 100, pca50_rewards15: 100}
   seed: 100000
   filmstrip_representations: [rewards15, pca50, pixels_80x60]
   filmstrip_columns: 6
@@ -411,3 +411,11 @@ ablation:
     reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
     reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
     reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10]
+spread:
+  spreads: [0.01, 0.03, 0.05]
+  representations: [rewards15, pca50, embeddings, pixels_80x60, pca50_rewards15]
+  algorithms: [td3]
+  seeds: [0, 1, 2]
+  timesteps: 10000
+  episodes: 100
+  track_cube: true

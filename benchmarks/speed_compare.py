@@ -38,7 +38,7 @@ from pepperlift.config.base import ConfigError  # noqa: E402
 from pepperlift.config.params import read_params, with_overrides  # noqa: E402
 from pepperlift.core.host import cpu  # noqa: E402
 from pepperlift.core.io import write_json  # noqa: E402
-from pepperlift.rl.demonstrations import ScriptedDemonstrator, grasp_cycle  # noqa: E402
+from pepperlift.rl.demonstrations import GraspAimer, ScriptedDemonstrator  # noqa: E402
 from pepperlift.rl.env import EnvSettings, make  # noqa: E402
 from pepperlift.rl.evaluation import evaluate, summarize  # noqa: E402
 from pepperlift.rl.representations import wrap  # noqa: E402
@@ -81,11 +81,12 @@ def env_step_ms(settings, resources: Path, steps: int, seed: int) -> float:
 def grasp_on_validation(params, settings, episodes: int) -> dict:
     """The clean scripted grasp of ``params``'s setting on the first ``episodes`` validation resets."""
     demos = params.policy.demonstrations
-    cycle = grasp_cycle(params.demo, params.arm, demos.aim, params.env.action_margin)
+    aimer = GraspAimer(params.demo, params.arm, demos.aim, params.env.action_margin)
     env = make(settings)
     start = time.perf_counter()
     try:
-        played = evaluate(ScriptedDemonstrator(cycle, 0.0, params.seed), env, 0, params.ablation.validation_seed,
+        played = evaluate(ScriptedDemonstrator(aimer.cycle(), 0.0, params.seed, aimer, env), env, 0,
+                          params.ablation.validation_seed,
                           episodes)
     finally:
         env.close()

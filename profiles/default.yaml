@@ -128,7 +128,8 @@ representations:           # resources of the state representations (stage prepa
 
 policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x seed
   algorithms: [ddpg, td3]
-  representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50, rewards15]
+  representations: [pixels_320x240, pixels_160x120, pixels_80x60, embeddings, pca50, rewards15,
+                    pca50_rewards15]  # the seventh: image + reward, the paper's future work
   seeds: [0]
   extra_seeds:             # the reward state, the paper's idea, gets the paper's five runs (its best policy is the
     representations: [rewards15]  # best of five; we report the mean and spread beside it)
@@ -142,6 +143,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
     embeddings: 2500       # cut so the profile keeps its 2 h target with rewards15 at 10000 x 5 seeds
     pca50: 2500
     rewards15: 10000       # the paper's budget
+    pca50_rewards15: 2500  # as pca50 (spread/dvc.yaml trains every state at 10 000)
   hyperparameters: {}      # overrides of SB3's defaults; {} = SB3 defaults (the paper protocol)
   n_envs: 2                # environments in parallel processes (gradient_steps=-1 keeps 1 update/transition)
   replay_buffer_gb: 4      # cap of each replay buffer (the one allowed deviation, for image observations)
@@ -172,6 +174,7 @@ evaluation:                # deterministic actions in fresh episodes seeded eval
     embeddings: 20
     pca50: 20
     rewards15: 100
+    pca50_rewards15: 100
   seed: 100000
   filmstrip_representations: [rewards15, pca50, pixels_80x60]
   filmstrip_columns: 6
@@ -309,3 +312,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
         reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10]  # the study `dvc repro ablation/dvc.yaml` runs
+
+spread:                    # the cube-spread study (spread/dvc.yaml: `dvc repro spread/dvc.yaml`, after `dvc repro`)
+  spreads: [0.01, 0.03, 0.05]  # scene.cube_jitter_y (m): each cube up to this far sideways; x keeps cube_jitter_xy
+                           # (the straight arm's fingers end ~1.5 cm past the red cube: no reach further ahead)
+  representations: [rewards15, pca50, embeddings, pixels_80x60, pca50_rewards15]  # at one budget: 0.01 is today's scene
+  algorithms: [td3]
+  seeds: [0, 1, 2]
+  timesteps: 10000         # the paper's budget, for every state
+  episodes: 100            # test episodes per cell and per control (evaluation.seed + k)
+  track_cube: true         # the demonstrator aims at the true cube (a teleoperator who sees the table)

@@ -12,6 +12,7 @@ policy:
     embeddings: 10000
     pca50: 10000
     rewards15: 10000
+    pca50_rewards15: 10000
 mining:
   episodes: 0              # the paper trains its classifier once
 evaluation:

@@ -17,7 +17,7 @@ import time
 from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, load_params
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
-from pepperlift.rl.demonstrations import ScriptedDemonstrator, grasp_cycle
+from pepperlift.rl.demonstrations import GraspAimer, ScriptedDemonstrator
 from pepperlift.rl.env import EnvSettings, make
 from pepperlift.rl.evaluation import evaluate, summarize
 from pepperlift.rl.spec import grid_params
@@ -33,7 +33,8 @@ def main() -> None:
     episodes = max(params.evaluation.min_episodes.values())
     record = {"setting": params.policy.setting, "seed": params.evaluation.seed, "sigma": demos.sigma}
     try:
-        cycle = grasp_cycle(params.demo, params.arm, demos.aim, params.env.action_margin)
+        aimer = GraspAimer(params.demo, params.arm, demos.aim, params.env.action_margin)
+        cycle = aimer.cycle()
     except ValueError as error:
         record.update(clean=None, noisy=None, reason=str(error))
         with all_or_nothing([], [SCRIPTED, timing_file(ROOT, "scripted")]):
@@ -45,7 +46,8 @@ def main() -> None:
     env = make(EnvSettings.from_params(params, ROOT / "models" / "reward", reward_threads=1))
     try:
         for name, sigma in (("clean", 0.0), ("noisy", demos.sigma)):
-            played = evaluate(ScriptedDemonstrator(cycle, sigma, params.seed), env, params.evaluation.timesteps,
+            played = evaluate(ScriptedDemonstrator(cycle, sigma, params.seed, aimer, env), env,
+                              params.evaluation.timesteps,
                               params.evaluation.seed, episodes)
             record[name] = {**summarize(played), "gt_failures": [e.seed for e in played if not e.gt_success]}
             print(f"scripted {name} (sigma {sigma:g}): GT success {record[name]['gt_success_rate']:.3f} "

@@ -69,6 +69,8 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("scene.table_xy", [0.5, 0.3], "scene.cubes.0.xy"),       # the table moved from under the cubes
     ("scene.cubes.1.xy", [0.35, -0.15], "scene.cubes.1.xy"),  # the two cubes can overlap
     ("scene.cubes.0.xy", [0.45, 0.25], "scene.cubes.0.xy"),   # on the table, out of the arm's reach
+    ("scene.cube_jitter_y", 0.25, "scene.cube_jitter_y"),      # beyond its bound
+    ("scene.cube_jitter_y", -0.01, "scene.cube_jitter_y"),     # negative
     ("grasp", KeyError, "grasp"),                           # missing section
     ("scene.cubes.0.rgba", [1, 0, 0], "scene.cubes.0.rgba"),  # wrong length
     ("arm.ranges.RHand", [0.5, 0.2], "arm.ranges.RHand"),                # decreasing range
@@ -226,7 +228,7 @@ def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
     assert paper == raw_paper and paper.policy.setting == "sb3_defaults"
     assert (paper.arm.action_mode, paper.env.reward_history_pad, dict(paper.policy.hyperparameters)) == (
         "incremental", 0.0, {})
-    assert [paper.policy.demonstrations.for_representation(r) for r in paper.policy.representations] == [{}] * 6
+    assert [paper.policy.demonstrations.for_representation(r) for r in paper.policy.representations] == [{}] * 7
     assert paper.policy.selection.every == 0  # the paper keeps each cell's last actor
 
 

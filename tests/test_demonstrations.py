@@ -346,3 +346,85 @@ def test_a_policy_learns_to_lift_the_cube_in_the_real_env(smoke_params, default_
     assert before["gt_success_rate"] == 0.0, before
     assert summary["demonstrations"]["cloned_pairs"] > 0 and summary["gradient_updates"] > 0, summary
     assert cloned["figures"]["gt_success_rate"] >= 0.4 and after["gt_success_rate"] >= 0.4, (before, cloned, after)
+
+
+def test_a_tracked_grasp_turns_its_descent_and_close_sideways_and_keeps_within_the_joint_limits(smoke_params):
+    from pepperlift.config.learning import DemonstrationAim
+    from pepperlift.core.joints import ARM_LIMITS
+    from pepperlift.rl.demonstrations import ELBOW_REACH, ROLL_REACH, GraspAimer
+
+    demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach", "ranges": {
+        **smoke_params.arm.ranges, "RShoulderRoll": (-0.35, -0.00872665), "RElbowRoll": (0.00872665, 1.2)}})
+    aim = DemonstrationAim(shoulder_roll=-0.1, retry_rolls=(-0.00872665,), track_cube=True)
+    nominal = grasp_angles(demo, aim)
+    outwards = grasp_angles(demo, aim, cube_dy=-0.02)  # the cube 2 cm to Pepper's right (-y)
+    for index in (0, 1):  # the first attempt's descent and close: the roll turned, the elbow kept
+        assert outwards[index][3] == pytest.approx(-0.1 - 0.02 / ROLL_REACH)
+        assert outwards[index][:3] == nominal[index][:3]
+    assert outwards[2] == nominal[2]  # the lift and show pose do not depend on the cube
+    # Inwards (+y) the second attempt starts at the roll's upper limit: the elbow takes all of it.
+    inwards = grasp_angles(demo, aim, cube_dy=0.02)
+    high = ARM_LIMITS["RShoulderRoll"][1]
+    assert inwards[3][3] == high and inwards[3][1] == pytest.approx(demo.elbow_roll + 0.02 / ELBOW_REACH)
+    # The first attempt's roll (-0.1) has 0.091 rad to its limit, 3.9 cm: all of 2 cm is the roll's.
+    assert inwards[0][3] == pytest.approx(-0.1 + 0.02 / ROLL_REACH) and inwards[0][1] == demo.elbow_roll
+    # Far beyond the reach: as far as the ranges go, never an error.
+    cycle = np.array(GraspAimer(demo, arm, aim).cycle(cube_dy=-1.0))
+    assert np.all(np.abs(cycle) <= 1.0) and cycle[0, 3] == -1.0
+    assert GraspAimer(demo, arm, aim.model_copy(update={"track_cube": False})).cycle(cube_dy=-1.0) == \
+        grasp_cycle(demo, arm, aim)  # an aimer that does not track ignores the cube
+
+
+def test_the_reach_constants_are_the_fingers_motion_in_the_simulator(scene, smoke_params):
+    """ROLL_REACH and ELBOW_REACH, measured: the fingers' centre at the demo's grasp pose, open hand, moved by each
+    joint alone (within 15 %)."""
+    from pepperlift.rl.demonstrations import ELBOW_REACH, ROLL_REACH
+
+    demo = smoke_params.demo
+    fingers = [i for name, i in scene.sim.link_indices("pepper").items() if name.startswith(("RFinger", "RThumb"))]
+
+    def centre(elbow: float, roll: float) -> np.ndarray:
+        scene.arm.teleport([demo.grasp_pitch, elbow, demo.open_hand, roll])
+        return np.mean([scene.sim.link_pose("pepper", i)[0] for i in fingers], axis=0)
+
+    try:
+        start = centre(0.00872665, -0.02)
+        by_roll = (start - centre(0.00872665, -0.12))[1] / 0.1
+        by_elbow = (centre(0.20872665, -0.02) - start)[1] / 0.2
+    finally:
+        scene.arm.home()
+    assert by_roll == pytest.approx(ROLL_REACH, rel=0.15) and by_elbow == pytest.approx(ELBOW_REACH, rel=0.15)
+
+
+def test_the_tracking_demonstrator_lifts_cubes_moved_sideways_that_the_open_loop_grasp_misses(
+        smoke_params, default_raw, exported):
+    """The default setting's grasp with the red cube spread +-5 cm sideways: on the validation resets where it lies
+    more than 3.3 cm outwards (-y: past what the retries' shoulder rolls reach), the grasp turned to it lifts where
+    the open-loop one does not (on the default profile's first 30 validation resets: open loop 0 of 7 such cubes, turned 7
+    of 7)."""
+    from pepperlift.config.params import with_overrides
+    from pepperlift.rl.demonstrations import GraspAimer, ScriptedDemonstrator
+    from pepperlift.rl.env import EnvSettings
+    from pepperlift.rl.evaluation import run_episode
+    from pepperlift.rl.spec import grid_params
+
+    params = with_overrides(grid_params(smoke_params, default_raw["policy"]["setting"]),
+                            {"scene": {"cube_jitter_xy": 0.005, "cube_jitter_y": 0.05}}, source="test")
+    env = make(EnvSettings.from_params(params, exported))
+    try:
+        far = []
+        for seed in range(200000, 200040):
+            env.reset(seed=seed)
+            if env.unwrapped.cube_offset(params.demo.cube)[1] < -0.033:
+                far.append(seed)
+        far = far[:4]
+        assert len(far) == 4
+        lifted = {}
+        for track in (False, True):
+            aim = params.policy.demonstrations.aim.model_copy(update={"track_cube": track})
+            aimer = GraspAimer(params.demo, params.arm, aim, params.env.action_margin)
+            demonstrator = ScriptedDemonstrator(aimer.cycle(), 0.0, 0, aimer, env)
+            lifted[track] = sum(run_episode(demonstrator, env, seed).gt_success for seed in far)
+    finally:
+        env.close()
+    assert lifted[True] >= 3 and lifted[False] <= 1, lifted

@@ -1,7 +1,7 @@
 """DVC deps match the code: every file a stage's script imports (directly or not, read by AST) is a dep.
 
 A stage whose deps miss a module it imports would not re-run when that module changes: DVC's cache
-would be silently wrong. The check reads ``dvc.yaml`` and ``ablation/dvc.yaml`` as they are written.
+would be silently wrong. The check reads ``dvc.yaml``, ``ablation/dvc.yaml`` and ``spread/dvc.yaml`` as they are written.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import yaml
 from conftest import ROOT
 from import_graph import closure
 
-PIPELINES = ("dvc.yaml", "ablation/dvc.yaml")
+PIPELINES = ("dvc.yaml", "ablation/dvc.yaml", "spread/dvc.yaml")
 #: Files a stage imports but deliberately does not depend on, with the reason. Empty: none today.
 ALLOWED_MISSING: dict[str, str] = {}
 

@@ -225,3 +225,38 @@ def test_fixed_joint_urdf_leaves_no_staging_file_when_the_write_fails(tmp_path, 
     with pytest.raises(OSError, match="disk full"):
         fixed_joint_urdf(require_installed() / "pepper.urdf", ("RShoulder",), {"HeadYaw": 0.25}, tmp_path)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sideways_spread_moves_the_cubes_in_y_only_and_leaves_the_default_draws_as_they_were(smoke_params):
+    from pepperlift.sim.task import GrabLiftTask
+
+    class Recorder:  # the task's placements without a simulator
+        def __init__(self):
+            self.poses = {}
+
+        def set_pose(self, name, position, yaw):
+            self.poses[name] = position
+
+    def placements(scene_config, seed: int) -> np.ndarray:
+        task = GrabLiftTask.__new__(GrabLiftTask)
+        task.sim, task.config, task.table_top_z = Recorder(), scene_config, 0.7
+        task.reset(np.random.default_rng(seed))
+        return np.array([task.sim.poses[cube.name][:2] for cube in scene_config.cubes])
+
+    base = smoke_params.scene
+    nominal = np.array([cube.xy for cube in base.cubes])
+    jitter, yaw = base.cube_jitter_xy, base.cube_jitter_yaw
+    sideways = base.model_copy(update={"cube_jitter_y": 0.05})
+    offsets = []
+    for seed in range(40):
+        rng, before = np.random.default_rng(seed), []  # the draws as they were before cube_jitter_y
+        for cube in base.cubes:
+            dx, dy = rng.uniform(-jitter, jitter, size=2)
+            rng.uniform(-yaw, yaw) if yaw else None
+            before.append((cube.xy[0] + dx, cube.xy[1] + dy))
+        assert np.array_equal(placements(base, seed), np.array(before))  # bit for bit
+        offsets.append(placements(sideways, seed) - nominal)
+    offsets = np.array(offsets)
+    assert np.abs(offsets[..., 0]).max() <= base.cube_jitter_xy and np.abs(offsets[..., 1]).max() <= 0.05
+    assert np.abs(offsets[..., 1]).max() > 0.04  # the y spread is used
+    assert sideways.jitter() == (base.cube_jitter_xy, 0.05) and base.jitter() == (base.cube_jitter_xy,) * 2

@@ -145,6 +145,11 @@ class DemonstrationAim(Strict):
         default=(), max_length=8,
         description="RShoulderRoll of the second, third, ... attempt after a lift the reward model did not end "
                     "(then the cycle starts again); () = every attempt at shoulder_roll")
+    track_cube: bool = Field(
+        default=False,
+        description="the demonstrator sees the table, as a teleoperator would: each episode's grasp turns sideways "
+                    "to where the demo's cube is (RShoulderRoll, RElbowRoll past the roll's limit; "
+                    "pepperlift.rl.demonstrations.grasp_angles). The policy's observation and reward never hold it")
 
     @model_validator(mode="after")
     def _retry_rolls(self) -> DemonstrationAim:

@@ -60,6 +60,38 @@ class AblationConfig(Strict):
         return self
 
 
+class SpreadConfig(Strict):
+    """The cube-spread study (spread/dvc.yaml): one policy per (spread, representation, algorithm, seed), trained
+    with the grid's lever setting (``policy.setting``) for ``timesteps`` while each cube lies up to ``spread`` m
+    sideways of its place (``scene.cube_jitter_y``; x keeps ``scene.cube_jitter_xy``: the arm reaches sideways, not
+    further ahead), then tested on ``episodes`` test episodes (``evaluation.seed + k``). Its representations are
+    the grid's (``policy.representations``: their resources come from the main pipeline)."""
+
+    spreads: tuple[float, ...] = Field(min_length=1, max_length=10, description="scene.cube_jitter_y values (m)")
+    representations: tuple[str, ...] = Field(min_length=1)
+    algorithms: tuple[str, ...] = Field(min_length=1)
+    seeds: tuple[int, ...] = Field(min_length=1)
+    timesteps: int = Field(ge=1, le=10_000_000)
+    episodes: int = Field(ge=1, le=100_000, description="test episodes per cell and per control")
+    track_cube: bool = Field(description="the demonstrator aims at the true cube (policy.demonstrations.aim.track_cube)")
+
+    @property
+    def labels(self) -> dict[str, float]:
+        """Each spread by its label, as its cells' names, paths and metrics/spread.json keys spell it (as DVC
+        renders the number in spread/dvc.yaml: 0.03)."""
+        return {str(float(spread)): spread for spread in self.spreads}
+
+    @model_validator(mode="after")
+    def _distinct(self) -> SpreadConfig:
+        for name in ("spreads", "representations", "algorithms", "seeds"):
+            values = getattr(self, name)
+            if len(set(values)) != len(values):
+                raise ValueError(f"{name}: {list(values)} repeats a value")
+        if any(not 0.0 <= spread <= 0.1 for spread in self.spreads):
+            raise ValueError(f"spreads: each must lie in [0, 0.1] m, got {list(self.spreads)}")
+        return self
+
+
 class Params(Strict):
     """Everything in params.yaml."""
 
@@ -79,6 +111,7 @@ class Params(Strict):
     policy: PolicyConfig
     evaluation: EvaluationConfig
     ablation: AblationConfig
+    spread: SpreadConfig
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Params:
@@ -118,12 +151,23 @@ class Params(Strict):
         if self.policy.selection.seed in (self.evaluation.seed, self.ablation.validation_seed):
             raise ValueError("policy.selection.seed: must differ from evaluation.seed and ablation.validation_seed "
                              "(a checkpoint is never chosen on the episodes that score it)")
+        self._spread_cells()
         for name in self.evaluation.filmstrip_representations:
             if name not in self.policy.representations:
                 raise ValueError(f"evaluation.filmstrip_representations: {name!r} is not trained "
                                  f"(policy.representations = {list(self.policy.representations)})")
         return self
 
+
+    def _spread_cells(self) -> None:
+        """ValueError naming a spread of the study that puts a cube off the table or onto the other (its names are
+        checked with the grid's, :func:`pepperlift.rl.spec.check_names`)."""
+        for spread in self.spread.spreads:
+            try:
+                SceneConfig.model_validate({**self.scene.model_dump(), "cube_jitter_y": spread})
+            except ValidationError as error:
+                raise ValueError(f"spread.spreads: {spread} as scene.cube_jitter_y: "
+                                 f"{error.errors()[0]['msg']}") from None
 
     def _aim_within_ranges(self) -> None:
         """ValueError naming each aimed joint angle that ``arm.ranges`` cannot command (or a mode without aim)."""
@@ -133,7 +177,7 @@ class Params(Strict):
         if aim.show_pose is not None:
             named += [("show_pose", joint, angle)
                       for joint, angle in zip(("RShoulderPitch", "RElbowRoll", "RShoulderRoll"), aim.show_pose)]
-        if named and self.arm.action_mode != "reach":
+        if (named or aim.track_cube) and self.arm.action_mode != "reach":
             raise ValueError(f"policy.demonstrations.aim: needs arm.action_mode reach (the {self.arm.action_mode} "
                              "grasp is fixed)")
         bounds = {joint: (min(pair), max(pair)) for joint, pair in self.arm.ranges.items()}

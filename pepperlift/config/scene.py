@@ -43,6 +43,11 @@ class SceneConfig(Strict):
     table_xy: tuple[float, float]
     cubes: tuple[CubeConfig, ...] = Field(min_length=1, max_length=4)
     cube_jitter_xy: float = Field(ge=0.0, le=0.05, description="uniform +- jitter of each cube's x and y (m)")
+    cube_jitter_y: float | None = Field(
+        default=None, ge=0.0, le=0.1,
+        description="uniform +- jitter of each cube's y (m, sideways) in place of cube_jitter_xy's; null = "
+                    "cube_jitter_xy. The arm reaches sideways, not ahead: with the arm straight its fingers come "
+                    "about 1.5 cm past the red cube's nominal x (docs/scene.md)")
     cube_jitter_yaw: float = Field(ge=0.0, le=math.pi, description="uniform +- jitter of each cube's yaw (rad)")
     head_pitch: float = Field(ge=HELD_LIMITS["HeadPitch"][0], le=HELD_LIMITS["HeadPitch"][1])
     head_yaw: float = Field(ge=HELD_LIMITS["HeadYaw"][0], le=HELD_LIMITS["HeadYaw"][1])
@@ -63,20 +68,27 @@ class SceneConfig(Strict):
     def _cubes_on_the_table_apart(self) -> SceneConfig:
         """Every placement the jitter allows keeps each cube (at any yaw) on the table top and off the others."""
         radius = CUBE_EDGE / math.sqrt(2)  # the footprint's half-diagonal: its reach at any yaw
+        jitter = self.jitter()
+        keys = ("cube_jitter_xy", "cube_jitter_xy" if self.cube_jitter_y is None else "cube_jitter_y")
         for index, cube in enumerate(self.cubes):
             for axis, (centre, half) in enumerate(zip(self.table_xy, (size / 2 for size in TABLE_TOP_SIZE))):
-                if abs(cube.xy[axis] - centre) + self.cube_jitter_xy + radius > half + 1e-9:
+                if abs(cube.xy[axis] - centre) + jitter[axis] + radius > half + 1e-9:
                     raise ValueError(
-                        f"cubes.{index}.xy: {cube.name} at {list(cube.xy)} with cube_jitter_xy {self.cube_jitter_xy} "
+                        f"cubes.{index}.xy: {cube.name} at {list(cube.xy)} with {keys[axis]} {jitter[axis]} "
                         f"can leave the table top ({TABLE_TOP_SIZE[0]} x {TABLE_TOP_SIZE[1]} m centred at "
                         f"table_xy {list(self.table_xy)}) along {'xy'[axis]}")
         for i, first in enumerate(self.cubes):
             for j, second in enumerate(self.cubes[i + 1:], start=i + 1):
                 apart = math.dist(first.xy, second.xy)
-                if apart < 2 * (radius + math.sqrt(2) * self.cube_jitter_xy):
+                if apart < 2 * (radius + math.hypot(*jitter)):
                     raise ValueError(f"cubes.{j}.xy: {second.name} is {apart:.3f} m from {first.name}: with "
-                                     f"cube_jitter_xy {self.cube_jitter_xy} the two can overlap")
+                                     f"{' and '.join(sorted(set(keys)))} {jitter[0]}"
+                                     f"{'' if keys[0] == keys[1] else f' / {jitter[1]}'} the two can overlap")
         return self
+
+    def jitter(self) -> tuple[float, float]:
+        """The +- jitter (m) of a cube's x and y: ``cube_jitter_xy``, its y replaced by ``cube_jitter_y`` when set."""
+        return (self.cube_jitter_xy, self.cube_jitter_xy if self.cube_jitter_y is None else self.cube_jitter_y)
 
 
 class CameraConfig(Strict):

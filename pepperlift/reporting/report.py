@@ -112,10 +112,11 @@ def _pooled_text(pooled_figures: dict | None) -> str:
     if pooled_figures is None:
         return "–"
     low, high = pooled_figures["gt_success_ci95"]
-    return f"{_fmt(pooled_figures['gt_success_rate'])} [{_fmt(low)}, {_fmt(high)}] of {pooled_figures['episodes']}"
+    return f"{fmt(pooled_figures['gt_success_rate'])} [{fmt(low)}, {fmt(high)}] of {pooled_figures['episodes']}"
 
 
-def _fmt(value: float) -> str:
+def fmt(value: float) -> str:
+    """A figure as the reports print it (0, small values in scientific notation, else three digits)."""
     if value == 0:
         return "0"
     if abs(value) < 0.01:
@@ -142,11 +143,11 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
                 interval = ""
                 if figure == "gt_success_rate":
                     low, high = cell["best"]["gt_success_ci95"]
-                    interval = f" [{_fmt(low)}, {_fmt(high)}]"
-                row.append(f"{_fmt(cell['best'][figure])}{interval} ({_fmt(stats['mean'])} ± "
-                           f"{_fmt(stats['std'])}){mark}")
+                    interval = f" [{fmt(low)}, {fmt(high)}]"
+                row.append(f"{fmt(cell['best'][figure])}{interval} ({fmt(stats['mean'])} ± "
+                           f"{fmt(stats['std'])}){mark}")
                 if figure in ("avg_reward", "avg_task_success_pct"):
-                    row.append(_fmt(paper[figure]) if figure in paper else "–")
+                    row.append(fmt(paper[figure]) if figure in paper else "–")
             row.append(" / ".join(_pooled_text(cell["controls"].get(name))
                                   for name in ("full", "bc_only", "paper_protocol")))
         lines.append("| " + " | ".join(row) + " |")
@@ -247,7 +248,7 @@ def success_plot(cells: dict, algorithms, representations, path) -> None:
         ax.set_yticks(range(0, 101, 20))
         ax.legend(fontsize=7, loc="upper left", ncol=3)
     figure.tight_layout()
-    _save(figure, path)
+    save_png(figure, path)
 
 
 def curves_plot(curves: dict[str, dict[str, list[tuple[int, float]]]], representations, path, title: str,
@@ -274,10 +275,11 @@ def curves_plot(curves: dict[str, dict[str, list[tuple[int, float]]]], represent
         ax.axis("off")
     figure.suptitle(title)
     figure.tight_layout()
-    _save(figure, path)
+    save_png(figure, path)
 
 
-def _save(figure, path) -> None:
+def save_png(figure, path) -> None:
+    """A matplotlib figure as PNG bytes without a timestamp or software tag, written atomically to ``path``."""
     import io
 
     import matplotlib.pyplot as plt

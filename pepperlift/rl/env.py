@@ -131,6 +131,12 @@ class PepperGrabLiftEnv(gym.Env):
         """Forget the frames rendered since the last action (the next ``camera_frame`` renders afresh)."""
         self._frames = {}
 
+    def cube_offset(self, name: str) -> tuple[float, float]:
+        """The simulator's (dx, dy) of cube ``name`` from its nominal place (world frame, m), for a demonstrator
+        that plays a teleoperator seeing the table (``policy.demonstrations.aim.track_cube``). Never part of an
+        observation or a reward."""
+        return self.scene.cube_offset(name)
+
     def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array":
             return self.camera_frame(*self.settings.env.reward_camera).copy()

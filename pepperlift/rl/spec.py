@@ -8,10 +8,10 @@ registries here (:func:`grid_params`), so that :mod:`pepperlift.config` stays sc
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pepperlift.config.base import DEVICES, ConfigError
-from pepperlift.config.params import Params, with_setting
+from pepperlift.config.params import Params, with_overrides, with_setting
 from pepperlift.core.artifacts import ArtifactError
 
 #: Algorithm name -> Stable-Baselines3 class name (resolved lazily; SB3 imports torch). SAC is an extra
@@ -68,6 +68,8 @@ class TrainSpec:
     #: ``policy.demonstrations`` as a dict (``{}`` or ``episodes: 0`` = off) and the grasp it plays.
     demonstrations: dict = field(default_factory=dict)
     demo_cycle: tuple[tuple[float, ...], ...] = ()
+    #: The demonstrator's grasp per episode (a ``GraspAimer``): ``demo_cycle`` unless it tracks the cube.
+    demo_aimer: object = None
     #: ``policy.selection`` as a dict (``{}`` = off: the cell keeps its last actor).
     selection: dict = field(default_factory=dict)
     #: ``policy.device``: ``cpu``, ``auto`` (a GPU when torch sees one) or ``cuda`` (a GPU required).
@@ -91,15 +93,14 @@ class TrainSpec:
     @classmethod
     def from_params(cls, params, algorithm: str, representation: str, seed: int) -> TrainSpec:
         """The cell (algorithm, representation, seed) of the grid that ``params`` (a ``Params``) configures."""
-        from pepperlift.rl.demonstrations import grasp_cycle
+        from pepperlift.rl.demonstrations import GraspAimer
         from pepperlift.rl.env import env_deviations
         from pepperlift.rl.representations import get as get_representation
 
         cfg = params.policy
         demonstrations = cfg.demonstrations.for_representation(representation)
-        cycle = (tuple(map(tuple, grasp_cycle(params.demo, params.arm, cfg.demonstrations.aim,
-                                                  params.env.action_margin)))
-                 if demonstrations else ())
+        aimer = GraspAimer(params.demo, params.arm, cfg.demonstrations.aim, params.env.action_margin)
+        cycle = tuple(map(tuple, aimer.cycle())) if demonstrations else ()
         notes = env_deviations(params.arm, params.env, get_representation(representation).reward_history)
         ranges = params.ablation.settings[cfg.setting].get("arm", {}).get("ranges", {})
         if ranges:
@@ -108,8 +109,8 @@ class TrainSpec:
             notes.append(f"arm.ranges set by setting {cfg.setting} (commands -1..1 span them): " + ", ".join(spans))
         selection = cfg.selection.model_dump() if cfg.selection.every > 0 else {}
         return cls(algorithm, representation, seed, cfg.timesteps[representation], dict(cfg.hyperparameters),
-                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle, selection,
-                   cfg.device)
+                   cfg.n_envs, cfg.replay_buffer_gb, cfg.torch_threads, tuple(notes), demonstrations, cycle,
+                   aimer if demonstrations and aimer.tracks_cube else None, selection, cfg.device)
 
     @property
     def name(self) -> str:
@@ -132,6 +133,9 @@ class TrainSpec:
             if d.get("aim"):
                 notes.append("the demonstrated grasp re-aimed: " + ", ".join(
                     f"{k}={v}" for k, v in sorted(d["aim"].items())))
+            if d.get("aim", {}).get("track_cube"):
+                notes.append("the demonstrator sees the table (a teleoperator): each demonstration's grasp turns "
+                             "sideways to where the cube lies; the policy's observation and reward do not hold it")
         if self.selection:
             s = self.selection
             notes.append(f"the actor kept is the checkpoint (every {s['every']} steps, and the last) whose "
@@ -144,8 +148,10 @@ def check_names(params: Params, source: str = "params.yaml") -> None:
     """Raise ConfigError naming each algorithm or representation of ``params`` that no registry knows."""
     from pepperlift.rl.representations import get as get_representation
 
-    problems = [f"{source}: policy.algorithms: unknown algorithm {name!r}; choose from {sorted(ALGORITHMS)}"
-                for name in params.policy.algorithms if name not in ALGORITHMS]
+    problems = [f"{source}: {key}: unknown algorithm {name!r}; choose from {sorted(ALGORITHMS)}"
+                for key, names in (("policy.algorithms", params.policy.algorithms),
+                                   ("spread.algorithms", params.spread.algorithms))
+                for name in names if name not in ALGORITHMS]
     named = [("policy.representations", name) for name in params.policy.representations]
     named += [("policy.demonstrations: per_representation", name)
               for name in params.policy.demonstrations.per_representation]
@@ -155,6 +161,10 @@ def check_names(params: Params, source: str = "params.yaml") -> None:
             get_representation(name)
         except ValueError as error:
             problems.append(f"{source}: {key}: {error}")
+    stray = [name for name in params.spread.representations if name not in params.policy.representations]
+    if stray and not problems:
+        problems.append(f"{source}: spread.representations: {stray} are not in policy.representations "
+                        f"{list(params.policy.representations)} (the main pipeline prepares their resources)")
     if problems:
         raise ConfigError("\n".join(problems))
 
@@ -181,3 +191,30 @@ def grid_cell(params: Params, algorithm: str, representation: str, seed: int) ->
         raise ConfigError(f"seed {seed} is not one of {representation}'s seeds {seeds} (policy.seeds, "
                           "policy.extra_seeds)")
     return TrainSpec.from_params(params, algorithm, representation, seed)
+
+
+def spread_params(params: Params, spread: str) -> Params:
+    """``params`` as a cell of the spread study trains with them (spread/dvc.yaml): the grid's lever setting
+    (:func:`grid_params`), each cube spread ``spread`` m sideways (``scene.cube_jitter_y``) and the demonstrator
+    aiming at the true cube where ``spread.track_cube`` says so. ConfigError when ``spread`` is not one of
+    ``spread.spreads``."""
+    labels = params.spread.labels
+    if spread not in labels:
+        raise ConfigError(f"spread {spread!r} is not one of spread.spreads {list(labels)}")
+    base = grid_params(params)
+    overrides = {"scene": {"cube_jitter_y": labels[spread]}}
+    if base.policy.demonstrations.episodes > 0:
+        overrides["policy"] = {"demonstrations": {"aim": {"track_cube": params.spread.track_cube}}}
+    return with_overrides(base, overrides, source=f"params.yaml + spread {spread}")
+
+
+def spread_cell(params: Params, algorithm: str, representation: str, seed: int) -> TrainSpec:
+    """The TrainSpec of one cell of the spread study (``params`` from :func:`spread_params`): the grid's cell at
+    ``spread.timesteps``; ConfigError when the study has no such cell."""
+    study = params.spread
+    for value, allowed, key in ((algorithm, study.algorithms, "algorithms"),
+                                (representation, study.representations, "representations"),
+                                (seed, study.seeds, "seeds")):
+        if value not in allowed:
+            raise ConfigError(f"{value!r} is not in spread.{key} {list(allowed)}")
+    return replace(TrainSpec.from_params(params, algorithm, representation, seed), timesteps=study.timesteps)

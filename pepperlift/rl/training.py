@@ -238,12 +238,14 @@ def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
     :mod:`pepperlift.rl.demonstrations`); return what was played and fitted."""
     import torch
 
-    from pepperlift.rl.demonstrations import collect, pretrain
+    from pepperlift.rl.demonstrations import collect, pretrain, tracking_cycles
 
     d = spec.demonstrations
     # model.get_env(): the env as SB3 wraps it (image observations transposed to channels first).
-    demos = collect(model, model.get_env(), [list(c) for c in spec.demo_cycle], d["episodes"], d["sigma"],
-                    np.random.default_rng([spec.seed, 8_000_001]), max_steps=spec.timesteps // 2)
+    vec_env = model.get_env()
+    demos = collect(model, vec_env, [list(c) for c in spec.demo_cycle], d["episodes"], d["sigma"],
+                    np.random.default_rng([spec.seed, 8_000_001]), max_steps=spec.timesteps // 2,
+                    cycle_for=None if spec.demo_aimer is None else tracking_cycles(spec.demo_aimer, vec_env))
     fitted = pretrain(model, demos, d["bc_steps"], d["critic_steps"], spec.seed)
     model.demonstration_pairs = (torch.as_tensor(demos.observations), torch.as_tensor(demos.actions))
     model.bc_weight = float(d["bc_weight"])

@@ -90,6 +90,14 @@ class GrabLiftScene:
     def state(self) -> WorldState:
         return self.task.state(self.arm.hand_links)
 
+    def cube_offset(self, name: str) -> tuple[float, float]:
+        """Where cube ``name`` lies now relative to its nominal place (``scene.cubes``): (dx, dy), world frame, m."""
+        position, _ = self.sim.pose(name)
+        nominal = next((cube.xy for cube in self.config.cubes if cube.name == name), None)
+        if nominal is None:
+            raise ValueError(f"no cube {name!r} in scene.cubes (there: {[cube.name for cube in self.config.cubes]})")
+        return float(position[0] - nominal[0]), float(position[1] - nominal[1])
+
     def is_success(self) -> bool:
         return is_success(self.state(), self.grasp)
 

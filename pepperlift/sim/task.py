@@ -93,10 +93,10 @@ class GrabLiftTask:
         return self.table_top_z + CUBE_SIZE / 2 + 1e-4
 
     def reset(self, rng: np.random.Generator) -> None:
-        """Place each cube at its nominal pose plus uniform jitter drawn from ``rng``."""
-        jitter, yaw_jitter = self.config.cube_jitter_xy, self.config.cube_jitter_yaw
+        """Place each cube at its nominal pose plus uniform jitter drawn from ``rng`` (``SceneConfig.jitter``)."""
+        jitter, yaw_jitter = np.array(self.config.jitter()), self.config.cube_jitter_yaw
         for cube in self.config.cubes:
-            dx, dy = rng.uniform(-jitter, jitter, size=2) if jitter else (0.0, 0.0)
+            dx, dy = rng.uniform(-jitter, jitter) if jitter.any() else (0.0, 0.0)  # size 2: the same draws as ever
             yaw = rng.uniform(-yaw_jitter, yaw_jitter) if yaw_jitter else 0.0
             self.sim.set_pose(cube.name, (cube.xy[0] + dx, cube.xy[1] + dy, self._rest_z()), yaw)
 
