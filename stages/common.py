@@ -57,15 +57,46 @@ def load_cell(description: str | None, then: Callable[[Params], Params], cell: C
 _held: list[int] | None = None  # while worker processes start (worker_pool): the SIGTERMs that came meanwhile
 
 
+#: How often a SIGTERM that came during an import asks again whether the import is over (s).
+IMPORT_RECHECK_SECONDS = 0.05
+
+
+def importing(frame) -> bool:
+    """Whether ``frame`` runs inside an ``import`` (an importlib frame below it on the stack)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib."):
+            return True
+        frame = frame.f_back
+    return False
+
+
 def exit_cleanly_on_sigterm() -> None:
-    """Turn SIGTERM into SystemExit so stages clean up their temporary outputs (as on Ctrl-C)."""
+    """Turn SIGTERM into SystemExit so stages clean up their temporary outputs (as on Ctrl-C).
+
+    A SIGTERM that comes while a module is being imported waits until the import is over (checked every
+    :data:`IMPORT_RECHECK_SECONDS` by SIGALRM): raised inside a C extension's initialisation, the SystemExit would
+    come out as that extension's ``ImportError: initialization failed`` (ONNX Runtime's pybind11 module does so), a
+    traceback and exit 1 instead of a clean exit 143."""
+    pending: list[int] = []
+
+    def _stop(signum: int, frame) -> None:
+        if importing(frame):
+            pending.append(signum)
+            signal.setitimer(signal.ITIMER_REAL, IMPORT_RECHECK_SECONDS)
+            return
+        raise SystemExit(128 + signum)
 
     def _handler(signum, frame):
         if _held is not None:
             _held.append(signum)
             return
-        raise SystemExit(128 + signum)
+        _stop(signum, frame)
 
+    def _recheck(signum, frame):
+        if pending:
+            _stop(pending.pop(), frame)
+
+    signal.signal(signal.SIGALRM, _recheck)
     signal.signal(signal.SIGTERM, _handler)
 
 

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import default_signals
+from conftest import ROOT, default_signals
 from pepperlift.grid.dvc import status
 from pipeline_helpers import (CELL, CELL_ARGS, ENV, dvc, files, ran, ran_or_restored, run,
                               up_to_date)
@@ -280,6 +280,33 @@ SIGTERM_STAGES = [p for p in LAST_WRITE if p not in ("evaluate_scripted", "prepa
     "prepare_representation@pca50"]
 
 
+def test_a_sigterm_during_an_import_waits_for_the_import_then_exits_cleanly(tmp_path):
+    """A SIGTERM that lands while a module is being imported (here one that, like a pybind11 extension, turns an
+    exception during its initialisation into ``ImportError: initialization failed``) stops the stage only once the
+    import is over: exit 143, no traceback, and the module's initialisation ran to its end."""
+    (tmp_path / "extension.py").write_text(
+        "import time\n"
+        "try:\n"
+        "    time.sleep(1.5)\n"
+        "except BaseException as error:\n"
+        "    raise ImportError('initialization failed') from error\n"
+        "print('initialised', flush=True)\n")
+    (tmp_path / "stage.py").write_text(
+        "import os, signal, threading\n"
+        "from common import exit_cleanly_on_sigterm\n"
+        "exit_cleanly_on_sigterm()\n"
+        "threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGTERM)).start()\n"
+        "import extension\n"
+        "import time\n"
+        "time.sleep(30)\n"
+        "print('not stopped', flush=True)\n")
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(ROOT / "stages"), str(tmp_path)])}
+    result = subprocess.run([sys.executable, str(tmp_path / "stage.py")], env=env, capture_output=True, text=True,
+                            timeout=120, stdin=subprocess.DEVNULL)
+    assert result.returncode == 128 + signal.SIGTERM and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert result.stdout.splitlines() == ["initialised"]
+
+
 @pytest.mark.parametrize("prefix", SIGTERM_STAGES)
 def test_sigterm_during_a_stage_leaves_none_of_its_outputs(own_repo, prefix):
     """SIGTERM as soon as the stage can take it (its handler installed, read from /proc): it stops on it (exit 143),
@@ -308,11 +335,9 @@ def test_sigterm_during_a_stage_leaves_none_of_its_outputs(own_repo, prefix):
     children = [child.pid for child in psutil.Process(process.pid).children(recursive=True)]
     process.send_signal(signal.SIGTERM)
     stdout, stderr = process.communicate(timeout=180)
-    # Exit 143 without a traceback; or, where the signal came while a C extension was initialising (ONNX Runtime's
-    # pybind11 module turns the handler's SystemExit into "ImportError: initialization failed", exit 1), a failure
-    # whose traceback shows that SystemExit as its cause. Any other traceback (a worker's, say) fails the check.
-    clean = process.returncode == 128 + signal.SIGTERM and b"Traceback" not in stderr
-    assert clean or process.returncode != 0 and f"SystemExit: {128 + signal.SIGTERM}".encode() in stderr, \
+    # Exit 143 without a traceback, wherever the signal came: a SIGTERM during an import waits for the import to end
+    # (stages/common.py; raised inside ONNX Runtime's pybind11 initialisation it came out as an ImportError).
+    assert process.returncode == 128 + signal.SIGTERM and b"Traceback" not in stderr, \
         f"{name}: {process.returncode}\n{stderr[-2000:]}"
     assert [out for out in outs if (root / out).exists()] == [] and _leftovers(root, outs) == []
     assert files(root) == expected

@@ -103,3 +103,34 @@ def test_filmstrip_has_one_tile_per_frame_in_rows_of_columns():
     assert sheet.width == small.width == 3 * 32 and sheet.height == 2 * small.height  # 5 tiles: 2 rows of 3
     other_seed = filmstrip(frames, [0.1, 0.2, 0.9, 0.99], [False, False, True, True], columns=3, seed=7)
     assert np.asarray(other_seed).tolist() != np.asarray(sheet).tolist()  # the first caption names the seed
+
+
+def test_the_spread_study_pools_each_cells_seeds_and_sets_the_scripted_controls_beside_them(tmp_path):
+    from pepperlift.reporting.spread import aggregate, markdown, plot
+
+    def summary(successes: int) -> dict:  # of 10 test episodes
+        return {"gt_success_rate": successes / 10, "gt_success_ci95": [0.0, 1.0], "episodes": 10,
+                "predicted_success_rate": successes / 10}
+
+    def record(spread, seed, successes, cloned):
+        return {"spread": spread, "algorithm": "td3", "representation": "rewards15", "seed": seed,
+                "train_timesteps": 10000, "track_cube": True, **summary(successes), "bc_only": summary(cloned)}
+
+    scripted = {"0.05": {"open_loop": {"gt_success_rate": 0.5, "gt_success_ci95": [0.2, 0.8], "episodes": 10},
+                         "tracked": {"gt_success_rate": 1.0, "gt_success_ci95": [0.7, 1.0], "episodes": 10},
+                         "tracked_noisy": None}}
+    study = aggregate([record(0.05, 1, 6, 9), record(0.05, 0, 8, 9), record(0.01, 0, 10, 10)], scripted)
+    assert list(study) == ["0.01", "0.05"]
+    row = study["0.05"]["td3-rewards15"]
+    assert (row["gt_success_rate"], row["episodes"], row["seeds"], row["seed_list"]) == (0.7, 20, 2, [0, 1])
+    assert row["predicted_success_rate"] == 0.7 and row["controls"]["bc_only"]["gt_success_rate"] == 0.9
+    assert set(row["controls"]) == {"bc_only", "scripted_open_loop", "scripted_tracked"}  # no noisy record: none
+    assert set(study["0.01"]["td3-rewards15"]["controls"]) == {"bc_only"}
+    low, high = row["gt_success_ci95"]
+    assert low < 0.7 < high
+    text = markdown(study, {"setting": "s", "timesteps": 10000, "episodes": 10, "track_cube": True},
+                    ["0.03-td3-rewards15-s0"])
+    assert "## Spread ±5 cm" in text and "## Spread ±1 cm" in text and "0.700 [" in text
+    assert "`0.03-td3-rewards15-s0`" in text
+    plot(study, tmp_path / "spread.png")
+    assert (tmp_path / "spread.png").read_bytes().startswith(b"\x89PNG")
