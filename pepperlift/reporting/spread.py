@@ -114,8 +114,8 @@ def plot(study: dict, path) -> None:
                                         None)) for s in spreads]
         points = [(x, f) for x, f in points if f]
         if points:
-            axis.plot([x for x, _ in points], [100 * f["gt_success_rate"] for _, f in points], style, color="grey",
-                      label=label)
+            axis.plot([x for x, _ in points], [100 * f["gt_success_rate"] for _, f in points], style, marker="D",
+                      color="grey", label=label)
     axis.set_xlabel("sideways spread of the cube, ± cm (scene.cube_jitter_y)")
     axis.set_ylabel("GT success on the test episodes (%)")
     axis.set_ylim(-3, 103)
