@@ -92,7 +92,7 @@ policy:
   extra_seeds:
     representations: [rewards15]
     seeds: [1, 2, 3, 4]
-  setting: reach_pad_demos_aimed_pitch_s03_retry_select
+  setting: demos
   timesteps: {pixels_320x240: 120, pixels_160x120: 200, pixels_80x60: 600, embeddings: 2500,
     pca50: 2500, rewards15: 10000, pca50_rewards15: 2500}
   hyperparameters: {}
@@ -131,36 +131,36 @@ ablation:
     noise:
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
-    reach_t3_boot_noise:
+    soft_reward_t3:
       arm: {action_mode: reach}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
-    reach_t5_boot_noise:
+    soft_reward_t5:
       arm: {action_mode: reach}
       env: {reward_temperature: 5.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
-    reach_t5_boot_noise_30k:
+    soft_reward_t5_30k:
       arm: {action_mode: reach}
       env: {reward_temperature: 5.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
         timesteps: {rewards15: 30000}
-    reach_t5_boot:
+    soft_reward_t5_no_noise:
       arm: {action_mode: reach}
       env: {reward_temperature: 5.0, success_bootstrap: true}
-    reach_t10_boot_noise:
+    soft_reward_t10:
       arm: {action_mode: reach}
       env: {reward_temperature: 10.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
-    delta_t3_boot_noise:
+    soft_reward_t3_delta:
       arm: {action_mode: delta}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy:
         hyperparameters: {action_noise_sigma: 0.3}
-    reach_pad_demos:
+    demos_nominal:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy:
@@ -171,7 +171,7 @@ ablation:
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
-    reach_pad_demos_aimed:
+    demos_aimed:
       arm:
         action_mode: reach
         ranges:
@@ -189,7 +189,7 @@ ablation:
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
-    reach_pad_demos_aimed_pitch:
+    demos_aimed_clipped:
       arm:
         action_mode: reach
         ranges:
@@ -208,7 +208,7 @@ ablation:
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
-    reach_pad_demos_aimed_pitch_s03:
+    demos_aimed_clipped_sigma03:
       arm:
         action_mode: reach
         ranges:
@@ -228,7 +228,7 @@ ablation:
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
-    reach_pad_demos_aimed_pitch_s03_bc30:
+    demos_aimed_clipped_sigma03_bc30:
       arm:
         action_mode: reach
         ranges:
@@ -248,7 +248,7 @@ ablation:
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
-    reach_pad_demos_aimed_pitch_s03_retry:
+    demos_no_select:
       arm:
         action_mode: reach
         ranges:
@@ -269,7 +269,7 @@ ablation:
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
-    reach_pad_demos_aimed_pitch_s03_select:
+    demos_no_retry:
       arm:
         action_mode: reach
         ranges:
@@ -290,7 +290,7 @@ ablation:
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select:
+    demos:
       arm:
         action_mode: reach
         ranges:
@@ -312,7 +312,7 @@ ablation:
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_d80:
+    demos_80:
       arm:
         action_mode: reach
         ranges:
@@ -334,7 +334,7 @@ ablation:
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s01_retry_select:
+    demos_sigma01:
       arm:
         action_mode: reach
         ranges:
@@ -356,7 +356,7 @@ ablation:
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.01
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_g2:
+    demos_2_updates:
       arm:
         action_mode: reach
         ranges:
@@ -378,7 +378,7 @@ ablation:
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_m10:
+    demos_margin:
       arm:
         action_mode: reach
         ranges:
@@ -400,17 +400,15 @@ ablation:
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
           sigma: 0.03
         selection: {every: 2000}
-    reach_pad_demos_nobc:
+    demos_nominal_no_bc:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {episodes: 40, bc_weight: 0.0}
-  run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
-    reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
-    reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
-    reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-    reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10]
+  run: [sb3_defaults, demos_nominal, demos_aimed, demos_aimed_clipped, demos_aimed_clipped_sigma03,
+    demos_aimed_clipped_sigma03_bc30, demos, demos_no_select, demos_no_retry, demos_80,
+    demos_sigma01, demos_2_updates, demos_margin]
 spread:
   spreads: [0.01, 0.03, 0.05]
   representations: [rewards15, pca50, embeddings, pixels_80x60, pca50_rewards15]

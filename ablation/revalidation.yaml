@@ -5,4 +5,4 @@
 # validation episodes are the first of them. Each setting must be in ablation.run (params.yaml).
 revalidation:
   episodes: 200
-  settings: [reach_pad_demos_aimed_pitch_s03_retry_select, reach_pad_demos_aimed_pitch_s03_retry_select_m10]
+  settings: [demos, demos_margin]

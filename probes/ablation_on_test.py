@@ -11,8 +11,8 @@ metrics/ablation_probes/policies-<cell>-validation.json.
 for the critic's targets) instead of the actor itself: an evaluation-only probe of whether averaging out the
 last updates' jitter holds the cloned grasp closer; the file stem then ends in ``-target-actor``.
 
-    python probes/ablation_on_test.py --setting reach_pad_demos --cell reach_pad_demos-ddpg-rewards15-s0 [--episodes 100]
-    python probes/ablation_on_test.py --setting reach_pad_demos_aimed_pitch --models policies \
+    python probes/ablation_on_test.py --setting demos_nominal --cell demos_nominal-ddpg-rewards15-s0 [--episodes 100]
+    python probes/ablation_on_test.py --setting demos_aimed_clipped --models policies \
         --split validation --cell ddpg-rewards15-s0 --episodes 30
 """
 

@@ -10,8 +10,8 @@ metrics/command_attribution/<poses file's name>.json with each row's GT and pred
 adds its rows to that file when it holds the same probe: setting, poses, seed and episodes; when it holds
 another, it refuses before playing anything).
 
-    python probes/command_attribution.py --setting reach_pad_demos_aimed_pitch_s03_retry_select \
-        --poses metrics/policy_poses/reach_pad_demos_aimed_pitch_s03_retry_select-td3-rewards15-s1-test.json \
+    python probes/command_attribution.py --setting demos \
+        --poses metrics/policy_poses/demos-td3-rewards15-s1-test.json \
         [--episodes 200] [--validation] [--only actor_at_bounds ...]
 """
 

@@ -3,7 +3,7 @@ of a lever setting, repeated until the episode ends) with N(0, sigma) noise on e
 validation resets (seeds ``ablation.validation_seed + k``). Counts predicted successes (the reward model
 ended the episode: only those are cloned), GT successes, and how many attempts (cycles) each success took.
 
-    python probes/demo_noise.py --setting reach_pad_demos_aimed_pitch --sigmas 0.1 0.05 0.03 0 [--episodes 40]
+    python probes/demo_noise.py --setting demos_aimed_clipped --sigmas 0.1 0.05 0.03 0 [--episodes 40]
 
 ``--physics-hz`` / ``--solver-iterations`` replace ``scene.physics_hz`` / ``scene.solver_iterations`` in the
 policy env only (a probe of cheaper physics: the reward model stays the one trained on the params' scene).

@@ -9,7 +9,7 @@ success with its Wilson interval, the predicted success (the grasp ends by showi
 seeds of the episodes that ground truth failed (``gt_failures``).
 
     python probes/open_loop_ceiling.py [--episodes 100]   # writes metrics/open_loop_ceiling.json
-    python probes/open_loop_ceiling.py --setting reach_pad_demos_aimed [--validation]
+    python probes/open_loop_ceiling.py --setting demos_aimed [--validation]
         # the grasp as that lever setting aims it (policy.demonstrations.aim), on the test or the validation
         # resets; writes metrics/open_loop_ceiling-<setting>[-validation].json
 """

@@ -8,8 +8,8 @@ two cycles' commands (normalised, as the env gets them); writes
 metrics/policy_poses/[policies-]<cell>-<split>.json with, per step of the cycle, the mean command and its
 difference from the cycle's.
 
-    python probes/policy_poses.py --setting reach_pad_demos_aimed_pitch_s03 \
-        --cell reach_pad_demos_aimed_pitch_s03-ddpg-rewards15-s0 [--models policies] [--split validation]
+    python probes/policy_poses.py --setting demos_aimed_clipped_sigma03 \
+        --cell demos_aimed_clipped_sigma03-ddpg-rewards15-s0 [--models policies] [--split validation]
 """
 
 from __future__ import annotations

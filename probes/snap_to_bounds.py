@@ -7,8 +7,8 @@ its sign (+-1), on the test episodes (or ``--split validation``), and writes
 metrics/ablation_probes/<cell>-<split>-snap<threshold>.json with the same figures as
 ``probes/ablation_on_test.py``. An evaluation-only probe: the actor trained without the snap.
 
-    python probes/snap_to_bounds.py --setting reach_pad_demos_aimed_pitch_s03_retry_select \
-        --cell reach_pad_demos_aimed_pitch_s03_retry_select-td3-rewards15-s1 [--threshold 0.97] [--episodes 500]
+    python probes/snap_to_bounds.py --setting demos \
+        --cell demos-td3-rewards15-s1 [--threshold 0.97] [--episodes 500]
 """
 
 from __future__ import annotations

@@ -134,7 +134,7 @@ policy:                    # SB3 DDPG/TD3 grid: algorithm x representation x see
   extra_seeds:             # the reward state, the paper's idea, gets the paper's five runs (its best policy is the
     representations: [rewards15]  # best of five; we report the mean and spread beside it)
     seeds: [1, 2, 3, 4]
-  setting: reach_pad_demos_aimed_pitch_s03_retry_select # the lever setting (ablation.settings) every cell trains with: the one that lifts,
+  setting: demos           # the lever setting (ablation.settings) every cell trains with: the one that lifts,
                            # chosen on validation (reports/ablation.md); sb3_defaults = the paper protocol
   timesteps:               # the paper: 10000 for every cell; smaller budgets are marked in every report
     pixels_320x240: 120    # pixel learners: ~10 s (320x240), 1.7 s, 0.25 s per update on 2 cores
@@ -189,30 +189,30 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
   settings:                # name -> overrides merged over these params (sections arm, env, policy)
     sb3_defaults: {}
     noise: {policy: {hyperparameters: {action_noise_sigma: 0.3}}}
-    reach_t3_boot_noise:
+    soft_reward_t3:
       arm: {action_mode: reach}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}}
-    reach_t5_boot_noise:     # a softer reward: the approach to the cube pays 0.07, a random pose 0.01
+    soft_reward_t5:          # a softer reward: the approach to the cube pays 0.07, a random pose 0.01
       arm: {action_mode: reach}
       env: {reward_temperature: 5.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}}
-    reach_t5_boot_noise_30k: # the training budget lever: 3 x the paper's 10 000 steps
+    soft_reward_t5_30k:      # the training budget lever: 3 x the paper's 10 000 steps
       arm: {action_mode: reach}
       env: {reward_temperature: 5.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}, timesteps: {rewards15: 30000}}
-    reach_t5_boot:           # no action noise: for SAC, which explores by its entropy term
+    soft_reward_t5_no_noise: # no action noise: for SAC, which explores by its entropy term
       arm: {action_mode: reach}
       env: {reward_temperature: 5.0, success_bootstrap: true}
-    reach_t10_boot_noise:    # softer still: a random pose pays 0.1, the approach 0.2, the hidden lift 0.4
+    soft_reward_t10:         # softer still: a random pose pays 0.1, the approach 0.2, the hidden lift 0.4
       arm: {action_mode: reach}
       env: {reward_temperature: 10.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}}
-    delta_t3_boot_noise:
+    soft_reward_t3_delta:
       arm: {action_mode: delta}
       env: {reward_temperature: 3.0, success_bootstrap: true}
       policy: {hyperparameters: {action_noise_sigma: 0.3}}
-    reach_pad_demos:         # learning from 40 scripted grasp demonstrations (the lever that lifts)
+    demos_nominal:           # learning from 40 scripted grasp demonstrations, their grasp at its nominal aim (the lever that lifts)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}   # at temperature 1 the policy must see which step it is at
       policy:
@@ -223,7 +223,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
             pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
             pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
             pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
-    reach_pad_demos_aimed:   # the same demonstrations, their grasp aimed on validation resets (docs/ablation.md)
+    demos_aimed:             # the same demonstrations, their grasp aimed on validation resets (docs/ablation.md)
       arm:
         action_mode: reach
         ranges: {RShoulderRoll: [-0.35, -0.00872665]}  # 2.3x finer roll per unit of command (the grasp tolerates ~0.01 rad)
@@ -235,7 +235,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
           bc_weight: 10.0  # the cloning loss keeps the actor on the grasp (at 1, the critic's pull distorts it)
           aim: {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3]}  # centred on the jitter; shown to the camera
           per_representation: *pixel_demo_budgets
-    reach_pad_demos_aimed_pitch:  # the aimed setting with the show pitch at its range's edge (DDPG's drift clipped)
+    demos_aimed_clipped:  # the aimed setting with the show pitch at its range's edge (DDPG's drift clipped)
       arm: &pitch_arm
         action_mode: reach
         ranges:
@@ -243,75 +243,75 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
           RShoulderRoll: [-0.35, -0.00872665]
       env: {reward_history_pad: 0.5}
       policy: *aimed_policy  # the aimed setting's demonstrations, unchanged
-    reach_pad_demos_aimed_pitch_s03:  # the same with demonstration noise 0.03: 82 % of the demonstrations succeed, not 55 % (probes/demo_noise.py)
+    demos_aimed_clipped_sigma03:  # the same with demonstration noise 0.03: 82 % of the demonstrations succeed, not 55 % (probes/demo_noise.py)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03}  # the aimed demonstrations but for their noise
-    reach_pad_demos_aimed_pitch_s03_bc30:  # the same with a 3x cloning weight: DDPG's show pitch drifts inward (-0.77, not -1) and hides lifts from the reward model
+    demos_aimed_clipped_sigma03_bc30:  # the same with a 3x cloning weight: DDPG's show pitch drifts inward (-0.77, not -1) and hides lifts from the reward model
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, bc_weight: 30.0}
-    reach_pad_demos_aimed_pitch_s03_retry:  # s03 with retries aimed elsewhere: the scripted retry at -0.065, then -0.0087, lifts in 195 of 200 validation resets (probes/grasp_aim_scan.py)
+    demos_no_select:  # demos_aimed_clipped_sigma03 with retries aimed elsewhere: the scripted retry at -0.065, then -0.0087, lifts in 195 of 200 validation resets (probes/grasp_aim_scan.py)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: &retry_aim {shoulder_roll: -0.02, show_pose: [-0.1, 0.6, -0.3], retry_rolls: [-0.065, -0.00872665]}}
-    reach_pad_demos_aimed_pitch_s03_select:  # s03 keeping the checkpoint with the most predicted successes (DDPG's show pose drifts late)
+    demos_no_retry:   # demos_aimed_clipped_sigma03 keeping the checkpoint with the most predicted successes (DDPG's show pose drifts late)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select:  # both levers
+    demos:            # both levers: the default (issue 58 renamed the settings; old names in docs/ablation.md)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_d80:  # both levers with 80 demonstrations, not 40: twice the retries and near misses to clone (TD3's best seed at 96 %)
+    demos_80:         # both levers with 80 demonstrations, not 40: twice the retries and near misses to clone (TD3's best seed at 96 %)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim, episodes: 80}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s01_retry_select:  # the default with demonstration noise 0.01, not 0.03: a closer copy of the clean grasp, which lifts in 100 of 100 test resets (TD3 at 95 %)
+    demos_sigma01:  # the default with demonstration noise 0.01, not 0.03: a closer copy of the clean grasp, which lifts in 100 of 100 test resets (TD3 at 95 %)
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.01, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_g2:  # the default with two gradient steps per env step: TD3 updates its actor every second update (policy_delay 2), so this gives its actor (and its cloning loss) as many updates as DDPG's at one
+    demos_2_updates:  # the default with two gradient steps per env step: TD3 updates its actor every second update (policy_delay 2), so this gives its actor (and its cloning loss) as many updates as DDPG's at one
       arm: *pitch_arm
       env: {reward_history_pad: 0.5}
       policy:
         hyperparameters: {action_noise_sigma: 0.1, gradient_steps: 2}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_aimed_pitch_s03_retry_select_m10:  # the default with an action margin 0.1: the cycle's at-bound commands at +-0.909, where TD3's tanh actor can reach (and overshoot onto) them
+    demos_margin:  # the default with an action margin 0.1: the cycle's at-bound commands at +-0.909, where TD3's tanh actor can reach (and overshoot onto) them
       arm: *pitch_arm
       env: {reward_history_pad: 0.5, action_margin: 0.1}
       policy:
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
-    reach_pad_demos_nobc:    # the same without the cloning loss during training (probe: RL forgets the grasp)
+    demos_nominal_no_bc:     # demos_nominal without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
       policy: {hyperparameters: {action_noise_sigma: 0.1}, demonstrations: {episodes: 40, bc_weight: 0.0}}
-  run: [sb3_defaults, reach_pad_demos, reach_pad_demos_aimed, reach_pad_demos_aimed_pitch,
-        reach_pad_demos_aimed_pitch_s03, reach_pad_demos_aimed_pitch_s03_bc30, reach_pad_demos_aimed_pitch_s03_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry, reach_pad_demos_aimed_pitch_s03_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_d80, reach_pad_demos_aimed_pitch_s01_retry_select,
-        reach_pad_demos_aimed_pitch_s03_retry_select_g2, reach_pad_demos_aimed_pitch_s03_retry_select_m10]  # the study `dvc repro ablation/dvc.yaml` runs
+  run: [sb3_defaults, demos_nominal, demos_aimed, demos_aimed_clipped,
+        demos_aimed_clipped_sigma03, demos_aimed_clipped_sigma03_bc30, demos,
+        demos_no_select, demos_no_retry,
+        demos_80, demos_sigma01,
+        demos_2_updates, demos_margin]  # the study `dvc repro ablation/dvc.yaml` runs
 
 spread:                    # the cube-spread study (spread/dvc.yaml: `dvc repro spread/dvc.yaml`, after `dvc repro`)
   spreads: [0.01, 0.03, 0.05]  # scene.cube_jitter_y (m): each cube up to this far sideways; x keeps cube_jitter_xy

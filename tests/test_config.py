@@ -51,7 +51,7 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     assert data["a"] is not data["b"] and data["a"]["k"] is not data["b"]["k"]
     assert "&" not in yaml.safe_dump(data)
     settings = load_yaml(ROOT / "profiles" / "default.yaml")["ablation"]["settings"]
-    aimed, pitch = (settings[name]["policy"] for name in ("reach_pad_demos_aimed", "reach_pad_demos_aimed_pitch"))
+    aimed, pitch = (settings[name]["policy"] for name in ("demos_aimed", "demos_aimed_clipped"))
     assert aimed == pitch and aimed is not pitch  # the profile shares this block through an alias
     for name in ("smoke", "default", "paper"):
         assert "&id" not in render_profile(name, ROOT / "profiles")
@@ -213,7 +213,7 @@ def test_the_grid_lists_every_cell_once_with_its_extra_seeds(default_raw):
 def test_policy_setting_is_merged_for_the_grid_and_paper_keeps_sb3_defaults():
     default = grid_params(parse_params(yaml.safe_load(render_profile("default", ROOT / "profiles"))))
     aim = {"aim": {"shoulder_roll": -0.02, "show_pose": [-0.1, 0.6, -0.3], "retry_rolls": [-0.065, -0.00872665]}}
-    assert default.policy.setting == "reach_pad_demos_aimed_pitch_s03_retry_select"
+    assert default.policy.setting == "demos"
     assert (default.policy.selection.every, default.policy.selection.episodes) == (2000, 20)
     assert (default.arm.action_mode, default.env.reward_history_pad) == ("reach", 0.5)
     assert default.arm.ranges["RShoulderRoll"] == (-0.35, -0.00872665)

@@ -249,31 +249,31 @@ def test_an_aim_reaches_the_cell_and_its_deviations_and_is_bounded_by_the_schema
     from pepperlift.rl.spec import grid_params
 
     params = parse_params(default_raw)
-    plain = TrainSpec.from_params(grid_params(params, "reach_pad_demos"), "ddpg", "rewards15", 0)
-    aimed = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed"), "ddpg", "rewards15", 0)
+    plain = TrainSpec.from_params(grid_params(params, "demos_nominal"), "ddpg", "rewards15", 0)
+    aimed = TrainSpec.from_params(grid_params(params, "demos_aimed"), "ddpg", "rewards15", 0)
     assert "aim" not in plain.demonstrations and not any("re-aimed" in note for note in plain.deviations())
     assert aimed.demonstrations["aim"] == {"shoulder_roll": -0.02, "show_pose": [-0.1, 0.6, -0.3]}
     assert any("re-aimed: shoulder_roll=-0.02" in note for note in aimed.deviations())
     assert aimed.demo_cycle[1][:3] == plain.demo_cycle[1][:3] and aimed.demo_cycle[1][3] != plain.demo_cycle[1][3]
     assert not any("arm.ranges" in note for note in plain.deviations())
-    assert ("arm.ranges set by setting reach_pad_demos_aimed (commands -1..1 span them): "
+    assert ("arm.ranges set by setting demos_aimed (commands -1..1 span them): "
             "RShoulderRoll [-0.35, -0.00872665] rad") in aimed.deviations()
     # The pitch setting puts the show pitch at its range's edge: the shown pose is command -1, the rest unchanged.
-    edge = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed_pitch"), "ddpg", "rewards15", 0)
+    edge = TrainSpec.from_params(grid_params(params, "demos_aimed_clipped"), "ddpg", "rewards15", 0)
     assert edge.demo_cycle[2][0] == -1.0 and aimed.demo_cycle[2][0] > -1.0
     assert [step[1:] for step in edge.demo_cycle] == [step[1:] for step in aimed.demo_cycle]
-    assert ("arm.ranges set by setting reach_pad_demos_aimed_pitch (commands -1..1 span them): "
+    assert ("arm.ranges set by setting demos_aimed_clipped (commands -1..1 span them): "
             "RShoulderPitch [-0.1, 1.2] rad, RShoulderRoll [-0.35, -0.00872665] rad") in edge.deviations()
     raw = copy.deepcopy(default_raw)
     raw["policy"]["demonstrations"]["aim"] = {"shoulder_roll": 0.3}
     with pytest.raises(ConfigError, match=r"policy\.demonstrations\.aim\.shoulder_roll"):
         parse_params(raw)
     raw = copy.deepcopy(default_raw)
-    raw["ablation"]["settings"]["reach_pad_demos_aimed"]["policy"]["demonstrations"]["aim"]["shoulder_roll"] = -0.5
-    with pytest.raises(ConfigError, match=r"ablation\.settings\.reach_pad_demos_aimed: .*policy\.demonstrations\.aim: "
+    raw["ablation"]["settings"]["demos_aimed"]["policy"]["demonstrations"]["aim"]["shoulder_roll"] = -0.5
+    with pytest.raises(ConfigError, match=r"ablation\.settings\.demos_aimed: .*policy\.demonstrations\.aim: "
                                           r"outside arm\.ranges: shoulder_roll RShoulderRoll -0\.5 not in "
                                           r"\[-0\.35, -0\.00872665\]"):
-        grid_params(parse_params(raw), "reach_pad_demos_aimed")
+        grid_params(parse_params(raw), "demos_aimed")
 
 
 def test_retry_rolls_add_one_attempt_each_closing_at_its_roll(smoke_params, default_raw):
@@ -298,8 +298,8 @@ def test_retry_rolls_add_one_attempt_each_closing_at_its_roll(smoke_params, defa
         grasp_cycle(demo, smoke_params.arm.model_copy(update={"action_mode": "reach", "ranges": {
             **smoke_params.arm.ranges, "RShoulderRoll": (-0.35, -0.00872665)}}), DemonstrationAim(retry_rolls=(-0.5,)))
     params = parse_params(default_raw)
-    spec = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed_pitch_s03_retry"), "td3", "rewards15", 0)
-    plain = TrainSpec.from_params(grid_params(params, "reach_pad_demos_aimed_pitch_s03"), "td3", "rewards15", 0)
+    spec = TrainSpec.from_params(grid_params(params, "demos_no_select"), "td3", "rewards15", 0)
+    plain = TrainSpec.from_params(grid_params(params, "demos_aimed_clipped_sigma03"), "td3", "rewards15", 0)
     assert len(spec.demo_cycle) == 9 and spec.demo_cycle[:3] == plain.demo_cycle
     assert spec.demonstrations["aim"]["retry_rolls"] == [-0.065, -0.00872665]
     assert "retry_rolls" not in plain.demonstrations["aim"]  # unset stays out of the cell (its deviations unchanged)
@@ -351,7 +351,8 @@ def test_a_policy_learns_to_lift_the_cube_in_the_real_env(smoke_params, default_
 def test_a_tracked_grasp_turns_its_descent_and_close_sideways_and_keeps_within_the_joint_limits(smoke_params):
     from pepperlift.config.learning import DemonstrationAim
     from pepperlift.core.joints import ARM_LIMITS
-    from pepperlift.rl.demonstrations import ELBOW_REACH, ROLL_REACH, GraspAimer
+    from pepperlift.core.joints import ELBOW_REACH, ROLL_REACH
+    from pepperlift.rl.demonstrations import GraspAimer
 
     demo, arm = smoke_params.demo, smoke_params.arm.model_copy(update={"action_mode": "reach", "ranges": {
         **smoke_params.arm.ranges, "RShoulderRoll": (-0.35, -0.00872665), "RElbowRoll": (0.00872665, 1.2)}})
@@ -378,7 +379,7 @@ def test_a_tracked_grasp_turns_its_descent_and_close_sideways_and_keeps_within_t
 def test_the_reach_constants_are_the_fingers_motion_in_the_simulator(scene, smoke_params):
     """ROLL_REACH and ELBOW_REACH, measured: the fingers' centre at the demo's grasp pose, open hand, moved by each
     joint alone (within 15 %)."""
-    from pepperlift.rl.demonstrations import ELBOW_REACH, ROLL_REACH
+    from pepperlift.core.joints import ELBOW_REACH, ROLL_REACH
 
     demo = smoke_params.demo
     fingers = [i for name, i in scene.sim.link_indices("pepper").items() if name.startswith(("RFinger", "RThumb"))]

@@ -34,3 +34,12 @@ def clip_to_limits(joint: str, angle: float) -> float:
     """``angle`` clipped to ``joint``'s limits."""
     low, high = ARM_LIMITS[joint]
     return float(np.clip(angle, low, high))
+
+
+#: How far the closing fingers move sideways (world y, m) per radian at the demo's grasp pose (RShoulderPitch 0.5,
+#: the arm straight), measured with the simulator's forward kinematics (tests/test_demonstrations.py): RShoulderRoll
+#: turns them outwards (a more negative roll, -y), RElbowRoll brings them inwards (+y). A cube displaced sideways by
+#: dy is reached by turning the shoulder roll by dy / ROLL_REACH (the capture's grasps and the demonstrations aim so).
+#: Their reach ahead (x) is all but fixed: the straight arm's fingers end about 1.5 cm past the red cube's nominal x.
+ROLL_REACH = 0.43
+ELBOW_REACH = 0.23

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pepperlift.core.joints import ARM_JOINTS, ARM_LIMITS
+from pepperlift.core.joints import ARM_JOINTS, ARM_LIMITS, ELBOW_REACH, ROLL_REACH
 
 #: Where the lift goes (RShoulderPitch, RElbowRoll, RShoulderRoll): straight up from the grasp the hand
 #: hides the cube, and a reward model that sees no cube cannot pay for it (the capture keeps only
@@ -37,14 +37,6 @@ SHOW_POSE = (0.1, 0.8, -0.3)
 #: The same grasp as joint velocities for ``arm.action_mode: delta`` (one command per action).
 DELTA_GRASP = ([[1, 0, 0, 0]] * 2 + [[0, 0, -1, 0]] * 2 + [[-1, 0, 0, 0]] * 4 + [[0, 1, 0, -1]] * 3
                + [[0, 1, 0, 0]] * 5 + [[0, 0, 0, 0]])
-
-
-#: How far the closing fingers move sideways (world y, m) per radian at the demo's grasp pose (RShoulderPitch 0.5,
-#: the arm straight), measured with the simulator's forward kinematics (tests/test_demonstrations.py): RShoulderRoll
-#: turns them outwards (a more negative roll, -y), RElbowRoll brings them inwards (+y). Their reach ahead (x) is
-#: all but fixed: the straight arm's fingers end about 1.5 cm past the red cube's nominal x.
-ROLL_REACH = 0.43
-ELBOW_REACH = 0.23
 
 
 def turned_to(demo, roll: float, cube_dy: float) -> tuple[float, float]:

@@ -9,7 +9,7 @@ import numpy as np
 from PIL import Image
 
 from pepperlift.config.scene import DemoConfig
-from pepperlift.core.joints import clip_to_limits
+from pepperlift.core.joints import ROLL_REACH, clip_to_limits
 from pepperlift.sim.scene import GrabLiftScene
 from pepperlift.core.sheets import SUCCESS_COLOUR, captioned_grid
 from pepperlift.sim.task import WorldState, is_success
@@ -23,14 +23,9 @@ class DemoFrame:
     success: bool
 
 
-#: Horizontal distance (m) from Pepper's right shoulder to a cube at the grasp position:
-#: a cube displaced sideways by dy is reached by turning the shoulder roll by dy / radius.
-SHOULDER_TO_CUBE_RADIUS = 0.375
-
-
 def aim_roll(demo: DemoConfig, cube_dy: float, miss: bool = False) -> float:
     """Shoulder roll (rad) that brings the open hand over a cube displaced sideways by ``cube_dy``."""
-    roll = demo.shoulder_roll + cube_dy / SHOULDER_TO_CUBE_RADIUS + (demo.miss_roll_offset if miss else 0.0)
+    roll = demo.shoulder_roll + cube_dy / ROLL_REACH + (demo.miss_roll_offset if miss else 0.0)
     return clip_to_limits("RShoulderRoll", roll)
 
 
