@@ -303,6 +303,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
         selection: {every: 2000}
+    demos_interventions:  # the default with the demonstrator taking over each training episode still open after 20 of its 50 steps (HIL-SERL's interventions, the script as the human); those the reward model ends are cloned too
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim, intervene_after: 20}
+        selection: {every: 2000}
     demos_nominal_no_bc:     # demos_nominal without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -311,7 +318,7 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         demos_aimed_clipped_sigma03, demos_aimed_clipped_sigma03_bc30, demos,
         demos_no_select, demos_no_retry,
         demos_80, demos_sigma01,
-        demos_2_updates, demos_margin]  # the study `dvc repro ablation/dvc.yaml` runs
+        demos_2_updates, demos_margin, demos_interventions]  # the study `dvc repro ablation/dvc.yaml` runs
 
 spread:                    # the cube-spread study (spread/dvc.yaml: `dvc repro spread/dvc.yaml`, after `dvc repro`)
   spreads: [0.01, 0.03, 0.05]  # scene.cube_jitter_y (m): each cube up to this far sideways; x keeps cube_jitter_xy
@@ -322,3 +329,5 @@ spread:                    # the cube-spread study (spread/dvc.yaml: `dvc repro 
   timesteps: 10000         # the paper's budget, for every state
   episodes: 100            # test episodes per cell and per control (evaluation.seed + k)
   track_cube: true         # the demonstrator aims at the true cube (a teleoperator who sees the table)
+  setting: demos           # the lever setting every cell trains with (the grid's; another compares a lever:
+                           # dvc exp run -S spread.setting=demos_interventions spread/dvc.yaml)

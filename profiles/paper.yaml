@@ -13,6 +13,8 @@ policy:
     pca50: 10000
     rewards15: 10000
     pca50_rewards15: 10000
+spread:
+  setting: sb3_defaults    # the spread study with the paper's protocol too
 mining:
   episodes: 0              # the paper trains its classifier once
 evaluation:

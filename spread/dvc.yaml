@@ -59,7 +59,7 @@ stages:
       - env
       - reward.runtime
       - evaluation.seed
-      - policy.setting
+      - spread.setting
       - policy.hyperparameters
       - policy.demonstrations
       - policy.selection
@@ -70,7 +70,7 @@ stages:
       - spread.timesteps
       - spread.episodes
       - spread.track_cube
-      - ablation.settings.${policy.setting}
+      - ablation.settings.${spread.setting}
     # Plain outputs, not `metrics:`: `dvc metrics show` stays the main pipeline's (read these with
     # `dvc metrics show metrics/spread.json` or reports/spread.md).
     outs:
@@ -126,10 +126,10 @@ stages:
       - env
       - reward.runtime
       - evaluation.seed
-      - policy.setting
+      - spread.setting
       - policy.demonstrations
       - spread.episodes
-      - ablation.settings.${policy.setting}
+      - ablation.settings.${spread.setting}
     outs:
       - metrics/spread_scripted/${item.spread}.json:
           cache: false
@@ -158,7 +158,7 @@ stages:
       - metrics/spread_scripted
     params:
       - spread
-      - policy.setting
+      - spread.setting
     outs:
       - metrics/spread.json:
           cache: false

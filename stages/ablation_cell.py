@@ -56,6 +56,7 @@ def main() -> None:
                                                     "mean_episode_reward", "mean_episode_length")},
             "first_gt_success_step": first_gt_success(log.episodes),
             "demonstrations": summary["demonstrations"], "selection": summary["selection"],
+            **{key: summary[key] for key in ("interventions",) if key in summary},  # a lever's, where it is on
             "gradient_updates": summary["gradient_updates"],
             "validation": {"seed": cfg.validation_seed, **validation},
         })

@@ -1,7 +1,7 @@
 """Stage spread_cell (spread/dvc.yaml, a matrix cell): one spread x representation x algorithm x seed.
 
-Trains the representation with the grid's lever setting (``policy.setting``) for ``spread.timesteps`` while each
-cube lies up to ``--spread`` m sideways of its place (``scene.cube_jitter_y``), the demonstrator aiming at the true
+Trains the representation with the lever setting ``spread.setting`` (the grid's, or another) for ``spread.timesteps``
+while each cube lies up to ``--spread`` m sideways of its place (``scene.cube_jitter_y``), the demonstrator aiming at the true
 cube where ``spread.track_cube`` says so, then plays ``spread.episodes`` test episodes (seeds ``evaluation.seed + k``)
 with the trained actor and, for a cell with demonstrations, with the actor right after them (``bc_only``: cloning,
 no RL step; the very same episodes). Writes models/spread/<cell>/ (policy, cloned actor, episodes.csv),
@@ -63,6 +63,8 @@ def main() -> None:
         record["train"] = {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
                                                          "gradient_updates")}
         record["demonstrations"] = summary["demonstrations"]
+        if "interventions" in summary:  # a lever's, where it is on
+            record["interventions"] = summary["interventions"]
         write_json(metrics, record)
         write_timing(ROOT, f"spread/{cell}", {**{key: summary[key] for key in TIMING_KEYS},
                                               "test_seconds": round(time.perf_counter() - start, 1)})

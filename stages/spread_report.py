@@ -35,7 +35,7 @@ def main() -> None:
     rows = aggregate(records, scripted)
     outputs = [ROOT / "metrics" / "spread.json", ROOT / "reports" / "spread.md",
                ROOT / "reports" / "spread" / "gt_success_by_spread.png"]
-    text = markdown(rows, {"setting": params.policy.setting, "timesteps": study.timesteps,
+    text = markdown(rows, {"setting": params.spread.setting, "timesteps": study.timesteps,
                            "episodes": study.episodes, "track_cube": study.track_cube}, missing)
     with all_or_nothing([], outputs):
         write_json(outputs[0], rows)

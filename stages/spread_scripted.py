@@ -1,7 +1,7 @@
 """Stage spread_scripted (spread/dvc.yaml, one per spread): the scripted demonstrator on the spread's test episodes.
 
 The controls of the spread study: with each cube up to ``--spread`` m sideways (``scene.cube_jitter_y``), the grasp
-of ``policy.setting`` (its aim and retries) on the first ``spread.episodes`` test episodes (seeds
+of ``spread.setting`` (its aim and retries) on the first ``spread.episodes`` test episodes (seeds
 ``evaluation.seed + k``, those of every spread cell): open loop (``open_loop``: the grasp of the nominal cube, what
 a state without the cube's position can learn at best), aimed at the true cube (``tracked``: what the demonstrations
 play when ``spread.track_cube`` is on) and that with the demonstrations' noise (``tracked_noisy``). It reads no
@@ -37,7 +37,7 @@ def main() -> None:
         fail(error)
     exit_cleanly_on_sigterm()
     demos, study = params.policy.demonstrations, params.spread
-    record = {"spread": float(args.spread), "setting": params.policy.setting, "seed": params.evaluation.seed,
+    record = {"spread": float(args.spread), "setting": params.spread.setting, "seed": params.evaluation.seed,
               "sigma": demos.sigma}
     outputs = [ROOT / "metrics" / "spread_scripted" / f"{args.spread}.json",
                timing_file(ROOT, f"spread_scripted/{args.spread}")]

@@ -110,7 +110,10 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("policy.demonstrations.sigma", -0.1, "policy.demonstrations.sigma"),  # negative noise
     ("policy.demonstrations.episodes", 2.5, "policy.demonstrations.episodes"),  # float for int
     ("policy.demonstrations", KeyError, "policy.demonstrations"),        # missing section
+    ("policy.demonstrations.intervene_after", -1, "policy.demonstrations.intervene_after"),  # negative count
+    ("policy.demonstrations.intervene_after", 50, "policy.demonstrations.intervene_after"),  # = the episode's length
     ("policy.setting", "reach_fast", "policy.setting"),                  # names no ablation setting
+    ("spread.setting", "demos_fast", "spread.setting"),                  # names no ablation setting
     ("policy.device", "gpu", "policy.device"),                           # cpu, auto or cuda
     ("policy.extra_seeds.seeds", [0, 1], "policy.extra_seeds"),          # seed 0 is in policy.seeds
     ("policy.extra_seeds.representations", ["pca51"], "policy.extra_seeds"),  # not a trained representation

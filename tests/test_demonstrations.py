@@ -3,6 +3,8 @@ cloning of the actor, the cloning loss in training, and saving such a policy."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -213,6 +215,13 @@ def test_grid_cells_take_their_representations_demonstration_sizes_and_deviation
     # The rewards15 history padding is a deviation of the rewards15 cells only.
     assert not any("history" in note for note in pixels.deviations())
     assert any("rewards15 history starts filled with 0.5" in note for note in rewards.deviations())
+    # Interventions: a key of the cell's demonstrations and a deviation only where a setting turns them on.
+    assert "intervene_after" not in rewards.demonstrations and not any("takes over" in n for n in rewards.deviations())
+    raw = copy.deepcopy(default_raw)  # the fixture is the session's
+    raw["ablation"]["settings"]["demos"]["policy"]["demonstrations"]["intervene_after"] = 20
+    on = TrainSpec.from_params(grid_params(parse_params(raw)), "td3", "rewards15", 1)
+    assert on.demonstrations["intervene_after"] == 20
+    assert any("takes over training episodes still open after 20 steps" in note for note in on.deviations())
 
 
 def test_an_aim_moves_only_the_grasps_shoulder_roll_and_its_show_pose(smoke_params):
@@ -429,3 +438,81 @@ def test_the_tracking_demonstrator_lifts_cubes_moved_sideways_that_the_open_loop
     finally:
         env.close()
     assert lifted[True] >= 3 and lifted[False] <= 1, lifted
+
+
+def test_interventions_take_over_episodes_still_open_and_hand_back_those_the_reward_model_ended():
+    from pepperlift.rl.demonstrations import Interventions, with_pairs
+
+    asked = []
+    cycles = {0: [[0.1, 0.2, 0.3, 0.4], [0.5, 0.6, 0.7, 0.8]], 1: [[-0.1, -0.2, -0.3, -0.4]]}
+
+    def cycle_for(i):
+        asked.append(i)
+        return cycles[i]
+
+    interventions = Interventions(2, 2, cycle_for, 0.0, np.random.default_rng(0))
+    policy = np.full((2, 4), 0.9)
+    observations = [np.full((2, 3), float(step)) for step in range(5)]
+    taken = [interventions.actions(observations[0], policy), interventions.actions(observations[1], policy)]
+    assert all(np.array_equal(a, policy) for a in taken) and asked == []  # the first `after` steps: the policy's
+    no = [{"ended_on_success": False}] * 2
+    assert interventions.ended([False, False], no) == [] and interventions.ended([False, False], no) == []
+    third = interventions.actions(observations[2], policy)  # step 2 of both episodes: the demonstrator's
+    np.testing.assert_allclose(third, [cycles[0][0], cycles[1][0]], atol=1e-7)
+    assert asked == [0, 1]
+    assert interventions.ended([False, False], no) == []
+    fourth = interventions.actions(observations[3], policy)
+    np.testing.assert_allclose(fourth, [cycles[0][1], cycles[1][0]], atol=1e-7)  # each cycle repeats from its start
+    kept = interventions.ended([True, True], [{"ended_on_success": True}, {"ended_on_success": False}])
+    assert len(kept) == 2  # env 0's two demonstrator steps; env 1 ended by its time limit: nothing to clone
+    np.testing.assert_array_equal(kept[0][0], observations[2][0])
+    np.testing.assert_allclose(kept[1][1], cycles[0][1], atol=1e-7)
+    assert np.array_equal(interventions.actions(observations[4], policy), policy)  # new episodes: the policy's again
+    assert interventions.summary() == {"after": 2, "started": 2, "ended_on_success": 1, "demonstrator_steps": 4,
+                                       "cloned_pairs": 2}
+    pairs = (torch.zeros((1, 3)), torch.zeros((1, 4)))
+    grown = with_pairs(pairs, kept)
+    assert grown[0].shape == (3, 3) and grown[1].dtype == torch.float32
+    torch.testing.assert_close(grown[1][2], torch.tensor(cycles[0][1]))
+    assert with_pairs(pairs, []) is pairs
+    with pytest.raises(ValueError, match="intervene_after"):
+        Interventions(0, 1, cycle_for, 0.0, np.random.default_rng(0))
+
+
+def test_interventions_play_the_demonstrators_commands_in_training_and_the_policy_still_saves(
+        env_settings, resources, tmp_path):
+    from stable_baselines3 import TD3
+
+    from pepperlift.rl.demonstrations import Interventions, with_behaviour_cloning
+
+    settings = _settings(env_settings, env={"success_threshold": 2.0, "max_episode_steps": 6})  # nothing ends early
+    vec_env = make_vec_env(settings, "rewards15", resources / "rewards15", 1, 0)
+    cycle = [[0.5, -0.5, 0.25, -0.25], [-0.5, 0.5, -0.25, 0.25]]
+    model = with_behaviour_cloning(TD3)("MlpPolicy", vec_env, seed=1, device="cpu", buffer_size=100, batch_size=8,
+                                        learning_starts=1)
+    model.demonstration_pairs, model.bc_weight = (torch.zeros((1, 15)), torch.zeros((1, 4))), 1.0
+    model.interventions = Interventions(4, 1, lambda i: cycle, 0.0, np.random.default_rng(0))
+    model.learn(total_timesteps=18)  # three episodes of 6 steps: steps 4 and 5 of each are the demonstrator's
+    actions = model.replay_buffer.actions[:18, 0]
+    for episode in range(3):
+        np.testing.assert_allclose(actions[episode * 6 + 4: episode * 6 + 6], cycle, atol=1e-6)
+        assert not np.allclose(actions[episode * 6 + 3], cycle[1])
+    assert model.interventions.summary()["started"] == 3 and model.interventions.summary()["demonstrator_steps"] == 6
+    assert len(model.demonstration_pairs[0]) == 1  # none ended on predicted success: nothing new to clone
+    loaded, _ = load_policy(save_policy(model, tmp_path / "cell", TrainSpec("td3", "rewards15", 0, 18)))
+    assert type(loaded).__name__ == "TD3"
+    vec_env.close()
+
+
+def test_the_spread_study_trains_with_its_own_setting_turned_to_the_cube(default_raw):
+    from pepperlift.config.params import parse_params
+    from pepperlift.rl.spec import grid_cell, grid_params, spread_cell, spread_params
+
+    raw = copy.deepcopy(default_raw)  # the fixture is the session's
+    raw["spread"]["setting"] = "demos_interventions"
+    params = parse_params(raw)
+    cell = spread_cell(spread_params(params, "0.05"), "td3", "pca50_rewards15", 1)
+    assert cell.demonstrations["intervene_after"] == 20 and cell.timesteps == params.spread.timesteps
+    assert cell.demo_aimer is not None and cell.demo_aimer.tracks_cube  # spread.track_cube
+    grid = grid_cell(grid_params(params), "td3", "pca50_rewards15", 0)  # the grid keeps policy.setting
+    assert "intervene_after" not in grid.demonstrations and grid.demo_aimer is None

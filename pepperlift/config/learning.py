@@ -174,6 +174,12 @@ class DemonstrationsConfig(Strict):
         description="smaller sizes for the representations whose budgets are cut (pixel learners), when on")
     aim: DemonstrationAim = Field(default_factory=DemonstrationAim,
                                   description="where the grasp closes and what it shows (a lever; unset = the demo's)")
+    intervene_after: int = Field(
+        default=0, ge=0, le=10_000,
+        description="interventions (a lever, HIL-SERL's with the script as the human): a training episode still open "
+                    "after this many steps is played to its end by the demonstrator (sigma, aim as the "
+                    "demonstrations); those the reward model ends join the cloned pairs. 0 = off; below "
+                    "env.max_episode_steps")
 
     def for_representation(self, name: str) -> dict:
         """The sizes ``name`` trains with, as a dict; ``{}`` when demonstrations are off."""
@@ -182,7 +188,9 @@ class DemonstrationsConfig(Strict):
         own = self.per_representation.get(name)
         sizes = own.model_dump(exclude_none=True) if own else {}
         aim = self.aim.model_dump(mode="json", exclude_defaults=True)  # only what a setting aims
-        return {**self.model_dump(exclude={"per_representation", "aim"}), **sizes, **({"aim": aim} if aim else {})}
+        levers = {"intervene_after": self.intervene_after} if self.intervene_after else {}  # only when on
+        return {**self.model_dump(exclude={"per_representation", "aim", "intervene_after"}), **sizes,
+                **({"aim": aim} if aim else {}), **levers}
 
 
 class SelectionConfig(Strict):

@@ -62,7 +62,7 @@ class AblationConfig(Strict):
 
 class SpreadConfig(Strict):
     """The cube-spread study (spread/dvc.yaml): one policy per (spread, representation, algorithm, seed), trained
-    with the grid's lever setting (``policy.setting``) for ``timesteps`` while each cube lies up to ``spread`` m
+    with the lever setting ``setting`` (the grid's, ``policy.setting``, or another to compare) for ``timesteps`` while each cube lies up to ``spread`` m
     sideways of its place (``scene.cube_jitter_y``; x keeps ``scene.cube_jitter_xy``: the arm reaches sideways, not
     further ahead), then tested on ``episodes`` test episodes (``evaluation.seed + k``). Its representations are
     the grid's (``policy.representations``: their resources come from the main pipeline)."""
@@ -74,6 +74,7 @@ class SpreadConfig(Strict):
     timesteps: int = Field(ge=1, le=10_000_000)
     episodes: int = Field(ge=1, le=100_000, description="test episodes per cell and per control")
     track_cube: bool = Field(description="the demonstrator aims at the true cube (policy.demonstrations.aim.track_cube)")
+    setting: str = Field(description="the lever setting (ablation.settings) every cell trains with")
 
     @property
     def labels(self) -> dict[str, float]:
@@ -138,6 +139,9 @@ class Params(Strict):
         if self.policy.paper_protocol.setting not in self.ablation.settings:
             raise ValueError(f"policy.paper_protocol.setting: {self.policy.paper_protocol.setting!r} is not in "
                              f"ablation.settings {sorted(self.ablation.settings)}")
+        if self.spread.setting not in self.ablation.settings:
+            raise ValueError(f"spread.setting: {self.spread.setting!r} is not in ablation.settings "
+                             f"{sorted(self.ablation.settings)}")
         if self.policy.setting not in self.ablation.settings:
             raise ValueError(f"policy.setting: {self.policy.setting!r} is not in ablation.settings "
                              f"{sorted(self.ablation.settings)}")
@@ -146,6 +150,10 @@ class Params(Strict):
                              f"delta, got {self.arm.action_mode!r}; set demonstrations.episodes to 0 or change the mode")
         if self.policy.demonstrations.episodes > 0:
             self._aim_within_ranges()
+        after = self.policy.demonstrations.intervene_after
+        if after and after >= self.env.max_episode_steps:
+            raise ValueError(f"policy.demonstrations.intervene_after: {after} steps leave none of an episode's "
+                             f"env.max_episode_steps {self.env.max_episode_steps} to the demonstrator")
         if self.ablation.validation_seed == self.evaluation.seed:
             raise ValueError("ablation.validation_seed: must differ from evaluation.seed (test seeds stay unseen)")
         if self.policy.selection.seed in (self.evaluation.seed, self.ablation.validation_seed):

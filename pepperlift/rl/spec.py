@@ -133,6 +133,9 @@ class TrainSpec:
             if d.get("aim"):
                 notes.append("the demonstrated grasp re-aimed: " + ", ".join(
                     f"{k}={v}" for k, v in sorted(d["aim"].items())))
+            if d.get("intervene_after"):
+                notes.append(f"the demonstrator takes over training episodes still open after {d['intervene_after']} "
+                             "steps (interventions; those the reward model ends are cloned too)")
             if d.get("aim", {}).get("track_cube"):
                 notes.append("the demonstrator sees the table (a teleoperator): each demonstration's grasp turns "
                              "sideways to where the cube lies; the policy's observation and reward do not hold it")
@@ -194,14 +197,14 @@ def grid_cell(params: Params, algorithm: str, representation: str, seed: int) ->
 
 
 def spread_params(params: Params, spread: str) -> Params:
-    """``params`` as a cell of the spread study trains with them (spread/dvc.yaml): the grid's lever setting
-    (:func:`grid_params`), each cube spread ``spread`` m sideways (``scene.cube_jitter_y``) and the demonstrator
+    """``params`` as a cell of the spread study trains with them (spread/dvc.yaml): the lever setting
+    ``spread.setting`` (:func:`grid_params`), each cube spread ``spread`` m sideways (``scene.cube_jitter_y``) and the demonstrator
     aiming at the true cube where ``spread.track_cube`` says so. ConfigError when ``spread`` is not one of
     ``spread.spreads``."""
     labels = params.spread.labels
     if spread not in labels:
         raise ConfigError(f"spread {spread!r} is not one of spread.spreads {list(labels)}")
-    base = grid_params(params)
+    base = grid_params(params, params.spread.setting)
     overrides = {"scene": {"cube_jitter_y": labels[spread]}}
     if base.policy.demonstrations.episodes > 0:
         overrides["policy"] = {"demonstrations": {"aim": {"track_cube": params.spread.track_cube}}}

@@ -226,6 +226,8 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         "mean_episode_length": mean([e["length"] for e in episodes]),
         "first_gt_success_step": first_gt_success(episodes),
         "demonstrations": demonstrated,
+        # the demonstrator's takeovers of failing training episodes (a lever; the key only where it is on)
+        **({"interventions": model.interventions.summary()} if getattr(model, "interventions", None) else {}),
         "selection": chosen,
         # a cell a GPU trained says so (its numbers may differ from a CPU run's); a CPU cell has no device key
         **({"device": device} if device != "cpu" else {}),
@@ -238,7 +240,7 @@ def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
     :mod:`pepperlift.rl.demonstrations`); return what was played and fitted."""
     import torch
 
-    from pepperlift.rl.demonstrations import collect, pretrain, tracking_cycles
+    from pepperlift.rl.demonstrations import Interventions, collect, pretrain, tracking_cycles
 
     d = spec.demonstrations
     # model.get_env(): the env as SB3 wraps it (image observations transposed to channels first).
@@ -249,6 +251,11 @@ def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
     fitted = pretrain(model, demos, d["bc_steps"], d["critic_steps"], spec.seed)
     model.demonstration_pairs = (torch.as_tensor(demos.observations), torch.as_tensor(demos.actions))
     model.bc_weight = float(d["bc_weight"])
+    if d.get("intervene_after"):
+        tracking = None if spec.demo_aimer is None else tracking_cycles(spec.demo_aimer, vec_env)
+        model.interventions = Interventions(
+            d["intervene_after"], vec_env.num_envs, tracking or (lambda i: [list(c) for c in spec.demo_cycle]),
+            d["sigma"], np.random.default_rng([spec.seed, 8_000_002]))
     return {**demos.summary(), **fitted}
 
 
