@@ -371,6 +371,7 @@ stages:
       - pepperlift/rl/demonstrations.py
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
+      - pepperlift/rl/learners.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py
@@ -452,6 +453,7 @@ stages:
       - pepperlift/rl/demonstrations.py
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
+      - pepperlift/rl/learners.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py
@@ -532,6 +534,7 @@ stages:
       - pepperlift/rl/demonstrations.py
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
+      - pepperlift/rl/learners.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py
@@ -654,6 +657,7 @@ stages:
       - pepperlift/rl/demonstrations.py
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
+      - pepperlift/rl/learners.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py

@@ -35,6 +35,7 @@ stages:
       - pepperlift/rl/demonstrations.py
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
+      - pepperlift/rl/learners.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py
@@ -110,6 +111,7 @@ stages:
       - pepperlift/rl/demonstrations.py
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
+      - pepperlift/rl/learners.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py

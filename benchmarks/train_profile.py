@@ -31,7 +31,7 @@ numerics.pin()  # before TensorFlow, torch or MKL load, as every stage does
 from pepperlift.config.params import read_params  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv  # noqa: E402
 
-from pepperlift.rl import demonstrations, training  # noqa: E402
+from pepperlift.rl import demonstrations, learners, training  # noqa: E402
 from pepperlift.rl import spec as cell_spec  # noqa: E402
 from pepperlift.rl.env import EnvSettings  # noqa: E402
 from pepperlift.core.host import cpu  # noqa: E402
@@ -68,7 +68,7 @@ def install_timers(algorithm: str) -> None:
     """Wrap the parts of pepperlift.rl.training.train_policy this benchmark reports (module and class attributes)."""
     base = cell_spec.algorithm_class(algorithm)
     base.train = timed("sb3_updates", base.train, per_phase=True)  # the critic pre-fit calls it too
-    clone = demonstrations.with_behaviour_cloning
+    clone = learners.with_behaviour_cloning
 
     def with_timed_cloning(algorithm_class):
         cls = clone(algorithm_class)

@@ -37,6 +37,7 @@ stages:
       - pepperlift/rl/demonstrations.py
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
+      - pepperlift/rl/learners.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py

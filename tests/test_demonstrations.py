@@ -441,7 +441,7 @@ def test_the_tracking_demonstrator_lifts_cubes_moved_sideways_that_the_open_loop
 
 
 def test_interventions_take_over_episodes_still_open_and_hand_back_those_the_reward_model_ended():
-    from pepperlift.rl.demonstrations import Interventions, with_pairs
+    from pepperlift.rl.learners import Interventions, with_pairs
 
     asked = []
     cycles = {0: [[0.1, 0.2, 0.3, 0.4], [0.5, 0.6, 0.7, 0.8]], 1: [[-0.1, -0.2, -0.3, -0.4]]}
@@ -483,7 +483,7 @@ def test_interventions_play_the_demonstrators_commands_in_training_and_the_polic
         env_settings, resources, tmp_path):
     from stable_baselines3 import TD3
 
-    from pepperlift.rl.demonstrations import Interventions, with_behaviour_cloning
+    from pepperlift.rl.learners import Interventions, with_behaviour_cloning
 
     settings = _settings(env_settings, env={"success_threshold": 2.0, "max_episode_steps": 6})  # nothing ends early
     vec_env = make_vec_env(settings, "rewards15", resources / "rewards15", 1, 0)
@@ -516,3 +516,34 @@ def test_the_spread_study_trains_with_its_own_setting_turned_to_the_cube(default
     assert cell.demo_aimer is not None and cell.demo_aimer.tracks_cube  # spread.track_cube
     grid = grid_cell(grid_params(params), "td3", "pca50_rewards15", 0)  # the grid keeps policy.setting
     assert "intervene_after" not in grid.demonstrations and grid.demo_aimer is None
+
+
+def test_a_mixed_buffer_draws_its_share_of_every_batch_from_the_demonstrations(env_settings, resources, tmp_path):
+    from gymnasium import spaces
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from pepperlift.rl.learners import mixed_replay_buffer
+
+    buffer = mixed_replay_buffer()(60, spaces.Box(-1, 1, (3,), np.float32), spaces.Box(-1, 1, (4,), np.float32),
+                                   device="cpu", demo_fraction=0.25)
+    for k in range(40):  # 8 "demonstrations" (reward 1) first, as collect puts them, then 32 other transitions
+        buffer.add(np.full((1, 3), k, np.float32), np.full((1, 3), k, np.float32), np.zeros((1, 4), np.float32),
+                   np.array([float(k < 8)]), np.array([False]), [{}])
+    np.random.seed(0)
+    before = buffer.sample(64).rewards.numpy()  # demo_positions 0: SB3's uniform sampling
+    buffer.demo_positions = 8
+    np.random.seed(0)
+    batch = buffer.sample(64).rewards.numpy()
+    assert (batch[:16] == 1).all() and 0 < batch[16:].sum() < 48  # a quarter from them, the rest from all 40
+    assert before.sum() < batch.sum()
+    with pytest.raises(ValueError, match="demo_batch_fraction"):
+        mixed_replay_buffer()(60, spaces.Box(-1, 1, (3,)), spaces.Box(-1, 1, (4,)), device="cpu", demo_fraction=1.0)
+    # In a cell: the demonstrations are the buffer's first positions, and the saved policy is a plain TD3 zip.
+    settings = _settings(env_settings, env={"success_threshold": 1e-12})
+    spec = TrainSpec("td3", "rewards15", 2, 30, {"learning_starts": 10, "batch_size": 8}, n_envs=1,
+                     demonstrations={**DEMOS, "demo_batch_fraction": 0.5}, demo_cycle=((0.5, -0.5, 0.25, -0.25),))
+    model, _, summary = train_policy(spec, settings, resources / "rewards15")
+    assert model.replay_buffer.demo_positions == 2 and model.replay_buffer.demo_fraction == 0.5
+    assert any("0.5 of every learner batch drawn from the demonstrations" in note for note in summary["deviations"])
+    loaded, _ = load_policy(save_policy(model, tmp_path / spec.name, spec))
+    assert type(loaded).__name__ == "TD3" and loaded.replay_buffer_class is ReplayBuffer  # SB3's own

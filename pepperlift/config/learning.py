@@ -160,6 +160,10 @@ class DemonstrationAim(Strict):
         return self
 
 
+#: The levers of ``policy.demonstrations`` whose default 0 is off: a cell's demonstrations name them only when on.
+LEVERS = ("intervene_after", "demo_batch_fraction")
+
+
 class DemonstrationsConfig(Strict):
     """Learning from scripted demonstrations (:mod:`pepperlift.rl.demonstrations`); ``episodes: 0`` = off (the paper)."""
 
@@ -180,6 +184,10 @@ class DemonstrationsConfig(Strict):
                     "after this many steps is played to its end by the demonstrator (sigma, aim as the "
                     "demonstrations); those the reward model ends join the cloned pairs. 0 = off; below "
                     "env.max_episode_steps")
+    demo_batch_fraction: float = Field(
+        default=0.0, ge=0.0, lt=1.0,
+        description="share of every learner batch drawn from the demonstrations' transitions, the rest uniformly from "
+                    "the whole buffer (a lever; 0.5 = RLPD's symmetric sampling); 0 = off: SB3's uniform sampling")
 
     def for_representation(self, name: str) -> dict:
         """The sizes ``name`` trains with, as a dict; ``{}`` when demonstrations are off."""
@@ -188,8 +196,8 @@ class DemonstrationsConfig(Strict):
         own = self.per_representation.get(name)
         sizes = own.model_dump(exclude_none=True) if own else {}
         aim = self.aim.model_dump(mode="json", exclude_defaults=True)  # only what a setting aims
-        levers = {"intervene_after": self.intervene_after} if self.intervene_after else {}  # only when on
-        return {**self.model_dump(exclude={"per_representation", "aim", "intervene_after"}), **sizes,
+        levers = {key: getattr(self, key) for key in LEVERS if getattr(self, key)}  # only those that are on
+        return {**self.model_dump(exclude={"per_representation", "aim", *LEVERS}), **sizes,
                 **({"aim": aim} if aim else {}), **levers}
 
 

@@ -133,6 +133,8 @@ class TrainSpec:
             if d.get("aim"):
                 notes.append("the demonstrated grasp re-aimed: " + ", ".join(
                     f"{k}={v}" for k, v in sorted(d["aim"].items())))
+            if d.get("demo_batch_fraction"):
+                notes.append(f"{d['demo_batch_fraction']:g} of every learner batch drawn from the demonstrations")
             if d.get("intervene_after"):
                 notes.append(f"the demonstrator takes over training episodes still open after {d['intervene_after']} "
                              "steps (interventions; those the reward model ends are cloned too)")

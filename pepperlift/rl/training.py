@@ -12,8 +12,8 @@ Two settings are ours and documented where they are set:
 Learners train on the CPU (``policy.device: cpu``) unless the profile asks for a GPU (``auto`` or ``cuda``,
 :func:`torch_device`); policies are always loaded onto the CPU to be evaluated.
 
-Demonstrations (:mod:`pepperlift.rl.demonstrations`) and checkpoint selection (:mod:`pepperlift.rl.selection`) are
-levers a cell's spec turns on; :mod:`pepperlift.rl.storage` saves the trained model.
+Demonstrations (:mod:`pepperlift.rl.demonstrations`; the learners' side in :mod:`pepperlift.rl.learners`) and
+checkpoint selection (:mod:`pepperlift.rl.selection`) are levers a cell's spec turns on; :mod:`pepperlift.rl.storage` saves the trained model.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from pepperlift.core.io import csv_bytes
-from pepperlift.rl.demonstrations import with_behaviour_cloning
+from pepperlift.rl.learners import mixed_replay_buffer, with_behaviour_cloning
 from pepperlift.rl.evaluation import Episode, evaluate, mean, success_rates
 from pepperlift.rl.selection import CheckpointSelection
 from pepperlift.rl.spec import SB3_DEFAULT_BUFFER, TrainSpec, algorithm_class, torch_device
@@ -178,8 +178,11 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         algorithm = algorithm_class(spec.algorithm)
         if spec.uses_demonstrations:
             algorithm = with_behaviour_cloning(algorithm)
+        fraction = spec.demonstrations.get("demo_batch_fraction", 0.0)
+        mixed = ({"replay_buffer_class": mixed_replay_buffer(), "replay_buffer_kwargs": {"demo_fraction": fraction}}
+                 if fraction else {})  # a lever: a share of every batch from the demonstrations
         model = algorithm(representation.policy, env, seed=spec.seed, verbose=0, device=device,
-                          **_sb3_arguments(kwargs, env.action_space))
+                          **_sb3_arguments(kwargs, env.action_space), **mixed)
         # SB3 seeds the action space only; an observation space that something samples from (the pixel
         # cells' does) would otherwise draw its seed from the OS and pickle it into every saved zip.
         model.observation_space.seed(spec.seed)
@@ -240,7 +243,8 @@ def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
     :mod:`pepperlift.rl.demonstrations`); return what was played and fitted."""
     import torch
 
-    from pepperlift.rl.demonstrations import Interventions, collect, pretrain, tracking_cycles
+    from pepperlift.rl.demonstrations import collect, pretrain, tracking_cycles
+    from pepperlift.rl.learners import Interventions
 
     d = spec.demonstrations
     # model.get_env(): the env as SB3 wraps it (image observations transposed to channels first).
@@ -248,6 +252,8 @@ def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
     demos = collect(model, vec_env, [list(c) for c in spec.demo_cycle], d["episodes"], d["sigma"],
                     np.random.default_rng([spec.seed, 8_000_001]), max_steps=spec.timesteps // 2,
                     cycle_for=None if spec.demo_aimer is None else tracking_cycles(spec.demo_aimer, vec_env))
+    if hasattr(model.replay_buffer, "demo_positions"):  # a mixed buffer: its demonstrations are what is in it now
+        model.replay_buffer.demo_positions = model.replay_buffer.pos
     fitted = pretrain(model, demos, d["bc_steps"], d["critic_steps"], spec.seed)
     model.demonstration_pairs = (torch.as_tensor(demos.observations), torch.as_tensor(demos.actions))
     model.bc_weight = float(d["bc_weight"])
