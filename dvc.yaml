@@ -372,6 +372,7 @@ stages:
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
       - pepperlift/rl/learners.py
+      - pepperlift/rl/policies.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py
@@ -454,6 +455,7 @@ stages:
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
       - pepperlift/rl/learners.py
+      - pepperlift/rl/policies.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py
@@ -535,6 +537,7 @@ stages:
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
       - pepperlift/rl/learners.py
+      - pepperlift/rl/policies.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py
@@ -658,6 +661,7 @@ stages:
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
       - pepperlift/rl/learners.py
+      - pepperlift/rl/policies.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py

@@ -446,6 +446,28 @@ ablation:
           sigma: 0.03
           demo_batch_fraction: 0.5
         selection: {every: 2000}
+    demos_layer_norm:
+      arm:
+        action_mode: reach
+        ranges:
+          RShoulderPitch: [-0.1, 1.2]
+          RShoulderRoll: [-0.35, -0.00872665]
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1, critic_layer_norm: 1}
+        demonstrations:
+          episodes: 40
+          bc_weight: 10.0
+          aim:
+            shoulder_roll: -0.02
+            show_pose: [-0.1, 0.6, -0.3]
+            retry_rolls: [-0.065, -0.00872665]
+          per_representation:
+            pixels_320x240: {episodes: 2, bc_steps: 200, critic_steps: 0}
+            pixels_160x120: {episodes: 3, bc_steps: 200, critic_steps: 0}
+            pixels_80x60: {episodes: 8, bc_steps: 300, critic_steps: 50}
+          sigma: 0.03
+        selection: {every: 2000}
     demos_nominal_no_bc:
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -454,7 +476,8 @@ ablation:
         demonstrations: {episodes: 40, bc_weight: 0.0}
   run: [sb3_defaults, demos_nominal, demos_aimed, demos_aimed_clipped, demos_aimed_clipped_sigma03,
     demos_aimed_clipped_sigma03_bc30, demos, demos_no_select, demos_no_retry, demos_80,
-    demos_sigma01, demos_2_updates, demos_margin, demos_interventions, demos_mixed_batches]
+    demos_sigma01, demos_2_updates, demos_margin, demos_interventions, demos_mixed_batches,
+    demos_layer_norm]
 spread:
   spreads: [0.01, 0.03, 0.05]
   representations: [rewards15, pca50, embeddings, pixels_80x60, pca50_rewards15]

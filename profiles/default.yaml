@@ -317,6 +317,13 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         hyperparameters: {action_noise_sigma: 0.1}
         demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim, demo_batch_fraction: 0.5}
         selection: {every: 2000}
+    demos_layer_norm:     # the default with a LayerNorm after each hidden layer of the critic (RLPD's, HIL-SERL's)
+      arm: *pitch_arm
+      env: {reward_history_pad: 0.5}
+      policy:
+        hyperparameters: {action_noise_sigma: 0.1, critic_layer_norm: 1}
+        demonstrations: {<<: *aimed_demos, sigma: 0.03, aim: *retry_aim}
+        selection: {every: 2000}
     demos_nominal_no_bc:     # demos_nominal without the cloning loss during training (probe: RL forgets the grasp)
       arm: {action_mode: reach}
       env: {reward_history_pad: 0.5}
@@ -325,7 +332,8 @@ ablation:                  # the lever study (ablation/dvc.yaml: `dvc repro abla
         demos_aimed_clipped_sigma03, demos_aimed_clipped_sigma03_bc30, demos,
         demos_no_select, demos_no_retry,
         demos_80, demos_sigma01,
-        demos_2_updates, demos_margin, demos_interventions, demos_mixed_batches]  # the study `dvc repro ablation/dvc.yaml` runs
+        demos_2_updates, demos_margin, demos_interventions, demos_mixed_batches,
+        demos_layer_norm]  # the study `dvc repro ablation/dvc.yaml` runs
 
 spread:                    # the cube-spread study (spread/dvc.yaml: `dvc repro spread/dvc.yaml`, after `dvc repro`)
   spreads: [0.01, 0.03, 0.05]  # scene.cube_jitter_y (m): each cube up to this far sideways; x keeps cube_jitter_xy

@@ -38,6 +38,7 @@ stages:
       - pepperlift/rl/env.py
       - pepperlift/rl/evaluation.py
       - pepperlift/rl/learners.py
+      - pepperlift/rl/policies.py
       - pepperlift/rl/representations.py
       - pepperlift/rl/selection.py
       - pepperlift/rl/spec.py

@@ -83,6 +83,7 @@ def test_yaml_aliases_in_a_profile_become_independent_copies(tmp_path):
     ("policy.hyperparameters", {"learning_rate": "1e-3"}, "policy.hyperparameters"),  # YAML 1.1 string
     ("policy.hyperparameters", {"batch_szie": 64}, "policy.hyperparameters"),          # typo key
     ("policy.hyperparameters", {"batch_size": 6.5}, "policy.hyperparameters"),         # float for int
+    ("policy.hyperparameters", {"critic_layer_norm": 2}, "policy.hyperparameters"),    # a switch: 0 or 1
     ("env.success_threshold", 0, "env.success_threshold"),               # zero
     ("env.max_episode_steps", -50, "env.max_episode_steps"),             # negative count
     ("env.reward_camera", [8, 6], "env.reward_camera"),                  # too small

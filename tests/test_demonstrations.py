@@ -547,3 +547,23 @@ def test_a_mixed_buffer_draws_its_share_of_every_batch_from_the_demonstrations(e
     assert any("0.5 of every learner batch drawn from the demonstrations" in note for note in summary["deviations"])
     loaded, _ = load_policy(save_policy(model, tmp_path / spec.name, spec))
     assert type(loaded).__name__ == "TD3" and loaded.replay_buffer_class is ReplayBuffer  # SB3's own
+
+
+def test_layer_norm_in_the_critic_normalises_each_hidden_layer_and_the_policy_loads_with_the_plain_class(
+        env_settings, resources, tmp_path):
+    from torch import nn
+
+    settings = _settings(env_settings, env={"success_threshold": 1e-12})
+    spec = TrainSpec("td3", "rewards15", 2, 30, {"learning_starts": 10, "batch_size": 8, "critic_layer_norm": 1},
+                     n_envs=1, demonstrations=DEMOS, demo_cycle=((0.5, -0.5, 0.25, -0.25),))
+    model, _, summary = train_policy(spec, settings, resources / "rewards15")
+    for critic in (model.critic, model.critic_target):
+        for q_net in critic.q_networks:  # SB3's [400, 300]: Linear, LayerNorm, ReLU twice, then the output Linear
+            kinds = [type(module) for module in q_net]
+            assert kinds == [nn.Linear, nn.LayerNorm, nn.ReLU, nn.Linear, nn.LayerNorm, nn.ReLU, nn.Linear]
+    assert not any(isinstance(m, nn.LayerNorm) for m in model.actor.modules())  # the actor is SB3's
+    assert any("critic_layer_norm=1" in note for note in summary["deviations"])
+    loaded, _ = load_policy(save_policy(model, tmp_path / spec.name, spec))
+    assert type(loaded).__name__ == "TD3" and type(loaded.critic).__name__ == "LayerNormCritic"
+    observation, action = torch.zeros((1, 15)), torch.zeros((1, 4))
+    torch.testing.assert_close(loaded.critic(observation, action)[0], model.critic(observation, action)[0])

@@ -119,10 +119,12 @@ class RepresentationsConfig(Strict):
 #: SB3 hyperparameters a profile may override (an empty mapping = SB3's defaults, the paper protocol).
 #: ``action_noise_sigma`` adds Gaussian exploration noise N(0, sigma) to every action dimension,
 #: ``ou_noise_sigma`` Ornstein-Uhlenbeck noise (theta 0.15, dt 0.01, SB3's) of that sigma
-#: (SB3's DDPG/TD3 default to none); at most one of the two.
+#: (SB3's DDPG/TD3 default to none); at most one of the two. ``critic_layer_norm: 1`` (a lever; 0 or unset = SB3's
+#: critic) puts a LayerNorm after each hidden layer of the critic (:mod:`pepperlift.rl.policies`).
 HYPERPARAMETERS = ("learning_rate", "buffer_size", "learning_starts", "batch_size", "tau", "gamma",
-                   "train_freq", "gradient_steps", "action_noise_sigma", "ou_noise_sigma")
-INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps")
+                   "train_freq", "gradient_steps", "action_noise_sigma", "ou_noise_sigma", "critic_layer_norm")
+INTEGER_HYPERPARAMETERS = ("buffer_size", "learning_starts", "batch_size", "train_freq", "gradient_steps",
+                           "critic_layer_norm")
 
 
 class DemonstrationSizes(Strict):
@@ -292,6 +294,10 @@ class PolicyConfig(Strict):
                 raise ValueError(f"hyperparameters: unknown key {key!r}; allowed: {list(HYPERPARAMETERS)}")
             if key in INTEGER_HYPERPARAMETERS and not isinstance(value, int):
                 raise ValueError(f"hyperparameters: {key}: must be an integer, got {value!r}")
+            if key == "critic_layer_norm":
+                if value not in (0, 1):
+                    raise ValueError(f"hyperparameters: critic_layer_norm: 0 (SB3's critic) or 1, got {value!r}")
+                continue
             lowest = 0 if key == "learning_starts" else 1e-12
             if value < lowest:
                 raise ValueError(f"hyperparameters: {key}: {value} must be {'>= 0' if lowest == 0 else '> 0'}")

@@ -181,7 +181,12 @@ def train_policy(spec: TrainSpec, settings, resource: Path, live=None,
         fraction = spec.demonstrations.get("demo_batch_fraction", 0.0)
         mixed = ({"replay_buffer_class": mixed_replay_buffer(), "replay_buffer_kwargs": {"demo_fraction": fraction}}
                  if fraction else {})  # a lever: a share of every batch from the demonstrations
-        model = algorithm(representation.policy, env, seed=spec.seed, verbose=0, device=device,
+        policy = representation.policy
+        if kwargs.get("critic_layer_norm"):  # a lever: LayerNorm in the critic's hidden layers
+            from pepperlift.rl.policies import LAYER_NORM_POLICIES
+
+            policy = LAYER_NORM_POLICIES[policy]
+        model = algorithm(policy, env, seed=spec.seed, verbose=0, device=device,
                           **_sb3_arguments(kwargs, env.action_space), **mixed)
         # SB3 seeds the action space only; an observation space that something samples from (the pixel
         # cells' does) would otherwise draw its seed from the OS and pickle it into every saved zip.
@@ -272,10 +277,12 @@ def first_gt_success(episodes: list[dict]) -> int | None:
 
 def _sb3_arguments(hyperparameters: dict, action_space) -> dict:
     """Our hyperparameter names -> SB3 constructor arguments (``action_noise_sigma`` -> Gaussian
-    ``action_noise``, ``ou_noise_sigma`` -> Ornstein-Uhlenbeck ``action_noise``)."""
+    ``action_noise``, ``ou_noise_sigma`` -> Ornstein-Uhlenbeck ``action_noise``; ``critic_layer_norm`` picks the
+    policy class instead)."""
     from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 
     arguments = dict(hyperparameters)
+    arguments.pop("critic_layer_norm", None)  # the policy class (train_policy), not a constructor argument
     dims = action_space.shape[0]
     sigma = arguments.pop("action_noise_sigma", None)
     if sigma is not None:
