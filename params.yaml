@@ -486,4 +486,5 @@ spread:
   timesteps: 10000
   episodes: 100
   track_cube: true
+  validation_episodes: 100
   setting: demos

@@ -344,5 +344,6 @@ spread:                    # the cube-spread study (spread/dvc.yaml: `dvc repro 
   timesteps: 10000         # the paper's budget, for every state
   episodes: 100            # test episodes per cell and per control (evaluation.seed + k)
   track_cube: true         # the demonstrator aims at the true cube (a teleoperator who sees the table)
+  validation_episodes: 100 # per cell, seeds ablation.validation_seed + k: choose a setting on these, not on the test
   setting: demos           # the lever setting every cell trains with (the grid's; another compares a lever:
                            # dvc exp run -S spread.setting=demos_interventions spread/dvc.yaml)

@@ -51,4 +51,4 @@ evaluation:
   min_episodes: {pixels_320x240: 1, pixels_160x120: 1, pixels_80x60: 1, embeddings: 1, pca50: 1, rewards15: 2}
   filmstrip_representations: [rewards15]
 spread: {spreads: [0.01, 0.03], representations: [rewards15], algorithms: [ddpg], seeds: [0], timesteps: 80,
-         episodes: 2, setting: sb3_defaults}
+         episodes: 2, validation_episodes: 2, setting: sb3_defaults}

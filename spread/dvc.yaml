@@ -71,7 +71,9 @@ stages:
       - policy.device
       - spread.timesteps
       - spread.episodes
+      - spread.validation_episodes
       - spread.track_cube
+      - ablation.validation_seed
       - ablation.settings.${spread.setting}
     # Plain outputs, not `metrics:`: `dvc metrics show` stays the main pipeline's (read these with
     # `dvc metrics show metrics/spread.json` or reports/spread.md).

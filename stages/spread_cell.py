@@ -4,7 +4,8 @@ Trains the representation with the lever setting ``spread.setting`` (the grid's,
 while each cube lies up to ``--spread`` m sideways of its place (``scene.cube_jitter_y``), the demonstrator aiming at the true
 cube where ``spread.track_cube`` says so, then plays ``spread.episodes`` test episodes (seeds ``evaluation.seed + k``)
 with the trained actor and, for a cell with demonstrations, with the actor right after them (``bc_only``: cloning,
-no RL step; the very same episodes). Writes models/spread/<cell>/ (policy, cloned actor, episodes.csv),
+no RL step; the very same episodes), and ``spread.validation_episodes`` validation episodes (seeds
+``ablation.validation_seed + k``) with the trained actor: what a lever setting is chosen on. Writes models/spread/<cell>/ (policy, cloned actor, episodes.csv),
 metrics/spread/<cell>.json and its seconds and host in metrics/timing/spread/<cell>.json; <cell> is
 ``<spread>-<algo>-<representation>-s<seed>``.
 """
@@ -60,6 +61,10 @@ def main() -> None:
             actor, _ = load_policy(model_dir, file=CLONED_FILE)
             record["bc_only"] = summarize(play(actor, settings, spec.representation, resource, 1,
                                                params.evaluation.seed, record["episodes"]))
+        if study.validation_episodes:  # what a lever setting is chosen on: never the test episodes
+            record["validation"] = {"seed": params.ablation.validation_seed, **summarize(
+                play(model, settings, spec.representation, resource, 1, params.ablation.validation_seed,
+                     study.validation_episodes))}
         record["train"] = {key: summary[key] for key in ("episodes", "gt_success_rate", "predicted_success_rate",
                                                          "gradient_updates")}
         record["demonstrations"] = summary["demonstrations"]

@@ -300,12 +300,12 @@ def test_the_lever_study_trains_validates_revalidates_and_chooses_on_validation(
 
 
 def test_the_spread_study_trains_tests_scores_its_controls_and_reports_every_spread(own_repo):
-    """`dvc repro spread/dvc.yaml` on the smoke run with the default profile's lever setting (demonstrations, the
+    """`dvc repro spread/dvc.yaml` on the smoke run with the default profile's spread setting (demonstrations, the
     demonstrator aiming at the cube), two spreads x one cell: each cell trains at the study's budget with the cube
     spread sideways, plays the test episodes with its trained and its cloned actor, the scripted demonstrator plays
     them open loop and aimed, and the report holds every spread with its controls."""
     root = own_repo
-    edit_params(root, "policy.setting", yaml.safe_load((ROOT / "params.yaml").read_text())["policy"]["setting"])
+    edit_params(root, "spread.setting", yaml.safe_load((ROOT / "params.yaml").read_text())["spread"]["setting"])
     edit_params(root, "env.success_threshold", 1e-12)  # the smoke reward model ends no grasp: every step ends one
     result = dvc(root, "repro", "spread/dvc.yaml", timeout=1800)
     assert ran(result) == {f"spread/dvc.yaml:{stage}" for stage in (
@@ -316,6 +316,8 @@ def test_the_spread_study_trains_tests_scores_its_controls_and_reports_every_spr
         cell = json.loads((root / "metrics" / "spread" / f"{spread}-ddpg-rewards15-s0.json").read_text())
         assert cell["spread"] == float(spread) and cell["track_cube"] is True and cell["train_timesteps"] == 80
         assert cell["episodes"] == cell["bc_only"]["episodes"] == params["spread"]["episodes"]
+        assert cell["validation"]["episodes"] == params["spread"]["validation_episodes"]
+        assert cell["validation"]["seed"] == params["ablation"]["validation_seed"]  # never the test seeds
         assert any("teleoperator" in note for note in cell["deviations"])
         scripted = json.loads((root / "metrics" / "spread_scripted" / f"{spread}.json").read_text())
         assert {v: scripted[v]["episodes"] for v in ("open_loop", "tracked", "tracked_noisy")} == \
@@ -326,6 +328,7 @@ def test_the_spread_study_trains_tests_scores_its_controls_and_reports_every_spr
     row = study["0.03"]["ddpg-rewards15"]
     assert row["episodes"] == params["spread"]["episodes"] and row["seeds"] == 1 and row["seed_list"] == [0]
     assert set(row["controls"]) == {"bc_only", "scripted_open_loop", "scripted_tracked", "scripted_tracked_noisy"}
+    assert row["validation"]["episodes"] == params["spread"]["validation_episodes"]
     assert "Spread ±3 cm" in (root / "reports" / "spread.md").read_text()
     assert (root / "reports" / "spread" / "gt_success_by_spread.png").read_bytes().startswith(b"\x89PNG")
     assert "up to date" in dvc(root, "status", "spread/dvc.yaml").stdout

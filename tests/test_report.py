@@ -112,25 +112,28 @@ def test_the_spread_study_pools_each_cells_seeds_and_sets_the_scripted_controls_
         return {"gt_success_rate": successes / 10, "gt_success_ci95": [0.0, 1.0], "episodes": 10,
                 "predicted_success_rate": successes / 10}
 
-    def record(spread, seed, successes, cloned):
+    def record(spread, seed, successes, cloned, validated=None):
         return {"spread": spread, "algorithm": "td3", "representation": "rewards15", "seed": seed,
-                "train_timesteps": 10000, "track_cube": True, **summary(successes), "bc_only": summary(cloned)}
+                "train_timesteps": 10000, "track_cube": True, **summary(successes), "bc_only": summary(cloned),
+                **({} if validated is None else {"validation": {"seed": 200000, **summary(validated)}})}
 
     scripted = {"0.05": {"open_loop": {"gt_success_rate": 0.5, "gt_success_ci95": [0.2, 0.8], "episodes": 10},
                          "tracked": {"gt_success_rate": 1.0, "gt_success_ci95": [0.7, 1.0], "episodes": 10},
                          "tracked_noisy": None}}
-    study = aggregate([record(0.05, 1, 6, 9), record(0.05, 0, 8, 9), record(0.01, 0, 10, 10)], scripted)
+    study = aggregate([record(0.05, 1, 6, 9, 5), record(0.05, 0, 8, 9, 7), record(0.01, 0, 10, 10)], scripted)
     assert list(study) == ["0.01", "0.05"]
     row = study["0.05"]["td3-rewards15"]
     assert (row["gt_success_rate"], row["episodes"], row["seeds"], row["seed_list"]) == (0.7, 20, 2, [0, 1])
     assert row["predicted_success_rate"] == 0.7 and row["controls"]["bc_only"]["gt_success_rate"] == 0.9
     assert set(row["controls"]) == {"bc_only", "scripted_open_loop", "scripted_tracked"}  # no noisy record: none
     assert set(study["0.01"]["td3-rewards15"]["controls"]) == {"bc_only"}
+    assert row["validation"]["gt_success_rate"] == 0.6 and row["validation"]["episodes"] == 20  # pooled, apart
+    assert "validation" not in study["0.01"]["td3-rewards15"]  # its seed played none
     low, high = row["gt_success_ci95"]
     assert low < 0.7 < high
     text = markdown(study, {"setting": "s", "timesteps": 10000, "episodes": 10, "track_cube": True},
                     ["0.03-td3-rewards15-s0"])
-    assert "## Spread ±5 cm" in text and "## Spread ±1 cm" in text and "0.700 [" in text
+    assert "## Spread ±5 cm" in text and "## Spread ±1 cm" in text and "0.700 [" in text and "0.600 [" in text
     assert "`0.03-td3-rewards15-s0`" in text
     plot(study, tmp_path / "spread.png")
     assert (tmp_path / "spread.png").read_bytes().startswith(b"\x89PNG")

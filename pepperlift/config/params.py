@@ -75,6 +75,9 @@ class SpreadConfig(Strict):
     episodes: int = Field(ge=1, le=100_000, description="test episodes per cell and per control")
     track_cube: bool = Field(description="the demonstrator aims at the true cube (policy.demonstrations.aim.track_cube)")
     setting: str = Field(description="the lever setting (ablation.settings) every cell trains with")
+    validation_episodes: int = Field(
+        ge=0, le=100_000, description="validation episodes per cell (seeds ablation.validation_seed + k, never the "
+                                      "test seeds): what a setting is chosen on across runs of the study; 0 = none")
 
     @property
     def labels(self) -> dict[str, float]:

@@ -25,7 +25,8 @@ def aggregate(records: list[dict], scripted: dict[str, dict]) -> dict:
     """``{"<spread>": {"<algo>-<representation>": row}}`` from the cells' records (metrics/spread/*.json) and the
     scripted controls by spread label (metrics/spread_scripted/<spread>.json). A row: GT success pooled over its
     seeds with the 95 % Wilson interval, episodes and seed count, the predicted success over the same episodes,
-    the budget, and ``controls``."""
+    the budget, ``controls`` and, where every seed played them, ``validation`` (the validation episodes pooled:
+    what a setting is chosen on)."""
     out: dict[str, dict] = {}
     for key in sorted({(str(r["spread"]), r["algorithm"], r["representation"]) for r in records},
                       key=lambda k: (float(k[0]), k[1], k[2])):
@@ -41,8 +42,11 @@ def aggregate(records: list[dict], scripted: dict[str, dict]) -> dict:
             figures = (scripted.get(spread) or {}).get(variant)
             if figures:
                 controls[name] = _figures(figures)
+        validation = ({"validation": {**pooled([r["validation"] for r in runs]), "seed": runs[0]["validation"]["seed"]}}
+                      if all("validation" in r for r in runs) else {})
         out.setdefault(spread, {})[f"{algorithm}-{representation}"] = {
-            **pooled(runs), "seed_list": [r["seed"] for r in runs], "predicted_success_rate": round(predicted, 6),
+            **pooled(runs), **validation, "seed_list": [r["seed"] for r in runs],
+            "predicted_success_rate": round(predicted, 6),
             "train_timesteps": sorted({r["train_timesteps"] for r in runs}),
             "track_cube": sorted({bool(r["track_cube"]) for r in runs}), "controls": controls}
     return out
@@ -65,7 +69,9 @@ def markdown(study: dict, settings: dict, missing: list[str]) -> str:
              f"control of a spread); the demonstrator aims at the true cube: {settings['track_cube']}. Each cube lies "
              "up to the spread sideways of its place (`scene.cube_jitter_y`), within `scene.cube_jitter_xy` ahead. "
              "GT success (ground truth: a cube held and lifted) pooled over the seeds, [95 % Wilson interval] of "
-             "episodes. `cloned` is the same actor right after its demonstrations, before any RL step.", ""]
+             "episodes. `cloned` is the same actor right after its demonstrations, before any RL step. `validation`: "
+             "the trained actors on the validation episodes (`ablation.validation_seed + k`), what a setting is chosen "
+             "on when runs of the study are compared (`dvc exp show`); the test columns are for reporting only.", ""]
     for spread in sorted(study, key=float):
         rows = study[spread]
         any_row = next(iter(rows.values()))
@@ -73,14 +79,14 @@ def markdown(study: dict, settings: dict, missing: list[str]) -> str:
                   f"Scripted, open loop: {_cell_text(any_row['controls'].get('scripted_open_loop'))}; aimed at the "
                   f"cube: {_cell_text(any_row['controls'].get('scripted_tracked'))}; aimed, with the demonstrations' "
                   f"noise: {_cell_text(any_row['controls'].get('scripted_tracked_noisy'))}.", "",
-                  "| State | Algorithm | Seeds | GT success (trained) | Cloned only | Predicted success |",
-                  "|---|---|---|---|---|---|"]
+                  "| State | Algorithm | Seeds | GT success (trained) | Cloned only | Predicted success | Validation GT |",
+                  "|---|---|---|---|---|---|---|"]
         for name in sorted(rows):
             row = rows[name]
             algorithm, representation = name.split("-", 1)
             lines.append(f"| {PAPER_LABELS.get(representation, representation)} | {algorithm.upper()} | "
                          f"{row['seeds']} | {_cell_text(row)} | {_cell_text(row['controls'].get('bc_only'))} | "
-                         f"{fmt(row['predicted_success_rate'])} |")
+                         f"{fmt(row['predicted_success_rate'])} | {_cell_text(row.get('validation'))} |")
         lines.append("")
     if missing:
         lines += ["## Not run yet", "", "These cells have no record (`dvc repro spread/dvc.yaml` trains them): "
