@@ -13,13 +13,14 @@ probability of about 2e-4. The lever, in the manner of DDPGfD (Vecerik et al. 20
 2. :func:`pretrain` clones the commands of the demonstrations that the **reward model** ended as a
    success (never the simulator's ground truth) into the actor, then fits the critic to the buffer
    with the actor frozen;
-3. during training, :func:`pepperlift.rl.learners.with_behaviour_cloning` adds ``bc_weight`` x that cloning loss after every
-   SB3 update of the actor, so the critic's early gradients do not erase the grasp;
+3. during training, :func:`pepperlift.rl.learners.with_behaviour_cloning` adds ``bc_weight`` x that cloning
+   loss after every SB3 update of the actor, so the critic's early gradients do not erase the grasp;
 4. optionally (``policy.demonstrations.demo_batch_fraction``, RLPD's symmetric sampling at 0.5),
-   :func:`~pepperlift.rl.learners.mixed_replay_buffer`: that share of every learner batch comes from the demonstrations' transitions;
+   :func:`~pepperlift.rl.learners.mixed_replay_buffer`: that share of every learner batch comes from the
+   demonstrations' transitions;
 5. optionally (``policy.demonstrations.intervene_after``, HIL-SERL's interventions with the script as the human),
-   :class:`~pepperlift.rl.learners.Interventions`: the demonstrator plays the rest of each training episode still open after that many
-   steps, and the pairs of those the reward model ends are cloned too.
+   :class:`~pepperlift.rl.learners.Interventions`: the demonstrator plays the rest of each training episode still
+   open after that many steps, and the pairs of those the reward model ends are cloned too.
 
 The demonstrations are the open-loop grasp of the nominal cube, or (``policy.demonstrations.aim.track_cube``) the
 same grasp turned sideways to where the cube is: the demonstrator plays a teleoperator who sees the table

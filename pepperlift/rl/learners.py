@@ -20,14 +20,16 @@ class Interventions:
     """The scripted demonstrator taking over failing training episodes, as HIL-SERL's human does (the script plays
     the teleoperator): once env ``i``'s episode has run ``after`` steps without ending, the demonstrator plays the rest
     of it, its grasp cycle from the start with N(0, ``sigma``) noise on each command, turned to the cube where it is
-    at that moment when ``cycle_for`` tracks it (``cycle_for(i)``: env ``i``'s cycle, :func:`tracking_cycles`). Its
-    transitions go into the replay buffer as the policy's would; :meth:`ended` hands back the (observation, action)
-    pairs of each intervention the **reward model** ended on success, to be cloned with the demonstrations."""
+    at that moment when ``cycle_for`` tracks it (``cycle_for(i)``: env ``i``'s cycle,
+    :func:`~pepperlift.rl.demonstrations.tracking_cycles`). Its transitions go into the replay buffer as the policy's
+    would; :meth:`ended` hands back the (observation, action) pairs of each intervention the **reward model** ended
+    on success, to be cloned with the demonstrations."""
 
     def __init__(self, after: int, n_envs: int, cycle_for: Callable[[int], list[list[float]]], sigma: float,
                  rng: np.random.Generator) -> None:
         if after < 1:
-            raise ValueError(f"policy.demonstrations.intervene_after: an intervention starts after >= 1 step, got {after}")
+            raise ValueError("policy.demonstrations.intervene_after: an intervention starts after >= 1 step, "
+                             f"got {after}")
         self.after, self.cycle_for, self.sigma, self.rng = int(after), cycle_for, float(sigma), rng
         self.steps = np.zeros(n_envs, dtype=int)       # steps of each env's open episode
         self.cycles: list[np.ndarray | None] = [None] * n_envs  # the cycle of an open intervention
@@ -74,8 +76,9 @@ class Interventions:
 def mixed_replay_buffer():
     """SB3's ``ReplayBuffer`` drawing ``demo_fraction`` of every batch from the demonstrations, the rest uniformly
     from everything as SB3 does (RLPD's symmetric sampling at 0.5, Ball et al. 2023). The demonstrations are the
-    buffer's first ``demo_positions`` positions, where :func:`collect` put them (set it after playing them; 0, the
-    default, samples as SB3 does). Once the buffer wraps, they are overwritten and it samples as SB3 does again."""
+    buffer's first ``demo_positions`` positions, where :func:`~pepperlift.rl.demonstrations.collect` put them (set
+    it after playing them; 0, the default, samples as SB3 does). Once the buffer wraps, they are overwritten and it
+    samples as SB3 does again."""
     from stable_baselines3.common.buffers import ReplayBuffer
 
     class MixedReplayBuffer(ReplayBuffer):
@@ -149,7 +152,8 @@ def with_behaviour_cloning(algorithm_class):
 
         def _excluded_save_params(self) -> list[str]:
             # A mixed buffer's class stays out of the zip too: the saved policy loads with the plain class.
-            mixed = ["replay_buffer_class", "replay_buffer_kwargs"] if hasattr(self.replay_buffer, "demo_fraction") else []
+            mixed = (["replay_buffer_class", "replay_buffer_kwargs"] if hasattr(self.replay_buffer, "demo_fraction")
+                     else [])
             return [*super()._excluded_save_params(), "demonstration_pairs", "interventions", *mixed]
 
     WithBehaviourCloning.__name__ = WithBehaviourCloning.__qualname__ = f"{algorithm_class.__name__}WithBC"
