@@ -62,10 +62,11 @@ class AblationConfig(Strict):
 
 class SpreadConfig(Strict):
     """The cube-spread study (spread/dvc.yaml): one policy per (spread, representation, algorithm, seed), trained
-    with the lever setting ``setting`` (the grid's, ``policy.setting``, or another to compare) for ``timesteps`` while each cube lies up to ``spread`` m
-    sideways of its place (``scene.cube_jitter_y``; x keeps ``scene.cube_jitter_xy``: the arm reaches sideways, not
-    further ahead), then tested on ``episodes`` test episodes (``evaluation.seed + k``). Its representations are
-    the grid's (``policy.representations``: their resources come from the main pipeline)."""
+    with the lever setting ``setting`` (the grid's, ``policy.setting``, or another to compare) for ``timesteps``
+    while each cube lies up to ``spread`` m sideways of its place (``scene.cube_jitter_y``; x keeps
+    ``scene.cube_jitter_xy``: the arm reaches sideways, not further ahead), then tested on ``episodes`` test episodes
+    (``evaluation.seed + k``) and validated on ``validation_episodes``. Its representations are the grid's
+    (``policy.representations``: their resources come from the main pipeline)."""
 
     spreads: tuple[float, ...] = Field(min_length=1, max_length=10, description="scene.cube_jitter_y values (m)")
     representations: tuple[str, ...] = Field(min_length=1)

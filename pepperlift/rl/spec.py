@@ -200,9 +200,9 @@ def grid_cell(params: Params, algorithm: str, representation: str, seed: int) ->
 
 def spread_params(params: Params, spread: str) -> Params:
     """``params`` as a cell of the spread study trains with them (spread/dvc.yaml): the lever setting
-    ``spread.setting`` (:func:`grid_params`), each cube spread ``spread`` m sideways (``scene.cube_jitter_y``) and the demonstrator
-    aiming at the true cube where ``spread.track_cube`` says so. ConfigError when ``spread`` is not one of
-    ``spread.spreads``."""
+    ``spread.setting`` (:func:`grid_params`), each cube spread ``spread`` m sideways (``scene.cube_jitter_y``) and
+    the demonstrator aiming at the true cube where ``spread.track_cube`` says so. ConfigError when ``spread`` is not
+    one of ``spread.spreads``."""
     labels = params.spread.labels
     if spread not in labels:
         raise ConfigError(f"spread {spread!r} is not one of spread.spreads {list(labels)}")

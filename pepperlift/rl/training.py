@@ -13,7 +13,8 @@ Learners train on the CPU (``policy.device: cpu``) unless the profile asks for a
 :func:`torch_device`); policies are always loaded onto the CPU to be evaluated.
 
 Demonstrations (:mod:`pepperlift.rl.demonstrations`; the learners' side in :mod:`pepperlift.rl.learners`) and
-checkpoint selection (:mod:`pepperlift.rl.selection`) are levers a cell's spec turns on; :mod:`pepperlift.rl.storage` saves the trained model.
+checkpoint selection (:mod:`pepperlift.rl.selection`) are levers a cell's spec turns on; :mod:`pepperlift.rl.storage`
+saves the trained model.
 """
 
 from __future__ import annotations
@@ -254,18 +255,17 @@ def _learn_from_demonstrations(model, env, spec: TrainSpec) -> dict:
     d = spec.demonstrations
     # model.get_env(): the env as SB3 wraps it (image observations transposed to channels first).
     vec_env = model.get_env()
+    cycle_for = None if spec.demo_aimer is None else tracking_cycles(spec.demo_aimer, vec_env)  # the cube's grasp
     demos = collect(model, vec_env, [list(c) for c in spec.demo_cycle], d["episodes"], d["sigma"],
-                    np.random.default_rng([spec.seed, 8_000_001]), max_steps=spec.timesteps // 2,
-                    cycle_for=None if spec.demo_aimer is None else tracking_cycles(spec.demo_aimer, vec_env))
+                    np.random.default_rng([spec.seed, 8_000_001]), max_steps=spec.timesteps // 2, cycle_for=cycle_for)
     if hasattr(model.replay_buffer, "demo_positions"):  # a mixed buffer: its demonstrations are what is in it now
         model.replay_buffer.demo_positions = model.replay_buffer.pos
     fitted = pretrain(model, demos, d["bc_steps"], d["critic_steps"], spec.seed)
     model.demonstration_pairs = (torch.as_tensor(demos.observations), torch.as_tensor(demos.actions))
     model.bc_weight = float(d["bc_weight"])
     if d.get("intervene_after"):
-        tracking = None if spec.demo_aimer is None else tracking_cycles(spec.demo_aimer, vec_env)
         model.interventions = Interventions(
-            d["intervene_after"], vec_env.num_envs, tracking or (lambda i: [list(c) for c in spec.demo_cycle]),
+            d["intervene_after"], vec_env.num_envs, cycle_for or (lambda i: [list(c) for c in spec.demo_cycle]),
             d["sigma"], np.random.default_rng([spec.seed, 8_000_002]))
     return {**demos.summary(), **fitted}
 
