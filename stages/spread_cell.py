@@ -1,11 +1,12 @@
 """Stage spread_cell (spread/dvc.yaml, a matrix cell): one spread x representation x algorithm x seed.
 
 Trains the representation with the lever setting ``spread.setting`` (the grid's, or another) for ``spread.timesteps``
-while each cube lies up to ``--spread`` m sideways of its place (``scene.cube_jitter_y``), the demonstrator aiming at the true
-cube where ``spread.track_cube`` says so, then plays ``spread.episodes`` test episodes (seeds ``evaluation.seed + k``)
+while each cube lies up to ``--spread`` m sideways of its place (``scene.cube_jitter_y``), the demonstrator aiming at
+the true cube where ``spread.track_cube`` says so, then plays ``spread.episodes`` test episodes (seeds ``evaluation.seed + k``)
 with the trained actor and, for a cell with demonstrations, with the actor right after them (``bc_only``: cloning,
 no RL step; the very same episodes), and ``spread.validation_episodes`` validation episodes (seeds
-``ablation.validation_seed + k``) with the trained actor: what a lever setting is chosen on. Writes models/spread/<cell>/ (policy, cloned actor, episodes.csv),
+``ablation.validation_seed + k``) with the trained actor: what a lever setting is chosen on. Writes
+models/spread/<cell>/ (policy, cloned actor, episodes.csv),
 metrics/spread/<cell>.json and its seconds and host in metrics/timing/spread/<cell>.json; <cell> is
 ``<spread>-<algo>-<representation>-s<seed>``.
 """
