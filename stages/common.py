@@ -55,6 +55,8 @@ def load_cell(description: str | None, then: Callable[[Params], Params], cell: C
 
 
 _held: list[int] | None = None  # while worker processes start (worker_pool): the SIGTERMs that came meanwhile
+_received: list[int] = []  # every SIGTERM the handler took, whether or not its SystemExit reached the stage
+_pending: list[int] = []  # a SIGTERM that came during an import, until the import is over
 
 
 #: How often a SIGTERM that came during an import asks again whether the import is over (s).
@@ -76,28 +78,36 @@ def exit_cleanly_on_sigterm() -> None:
     A SIGTERM that comes while a module is being imported waits until the import is over (checked every
     :data:`IMPORT_RECHECK_SECONDS` by SIGALRM): raised inside a C extension's initialisation, the SystemExit would
     come out as that extension's ``ImportError: initialization failed`` (ONNX Runtime's pybind11 module does so), a
-    traceback and exit 1 instead of a clean exit 143."""
-    pending: list[int] = []
+    traceback and exit 1 instead of a clean exit 143. A library may still swallow the SystemExit (Keras's
+    ``load_model`` and ``save_model`` wrap their temporary-file steps in a bare ``except:``): :func:`all_or_nothing`
+    then stops the stage when its block ends (:func:`stop_if_terminated`)."""
 
     def _stop(signum: int, frame) -> None:
         if importing(frame):
-            pending.append(signum)
+            _pending.append(signum)
             signal.setitimer(signal.ITIMER_REAL, IMPORT_RECHECK_SECONDS)
             return
         raise SystemExit(128 + signum)
 
     def _handler(signum, frame):
+        _received.append(signum)
         if _held is not None:
             _held.append(signum)
             return
         _stop(signum, frame)
 
     def _recheck(signum, frame):
-        if pending:
-            _stop(pending.pop(), frame)
+        if _pending:
+            _stop(_pending.pop(), frame)
 
     signal.signal(signal.SIGALRM, _recheck)
     signal.signal(signal.SIGTERM, _handler)
+
+
+def stop_if_terminated() -> None:
+    """Exit 128 + signal if the SIGTERM handler took a signal (:func:`exit_cleanly_on_sigterm`)."""
+    if _received:
+        raise SystemExit(128 + _received[0])
 
 
 @contextmanager
@@ -123,10 +133,16 @@ def worker_pool(processes: int) -> Iterator:
 def all_or_nothing(folders: Sequence[Path], files: Sequence[Path]) -> Iterator[None]:
     """A stage's outputs all or none: on any failure inside (Ctrl-C and SIGTERM too) each of ``folders`` and
     ``files`` is removed before the error goes on, so DVC never caches half a result; a refused artifact
-    (:class:`ArtifactError`) exits 2 naming it."""
+    (:class:`ArtifactError`) exits 2 naming it. A SIGTERM taken before or inside the block stops the stage at
+    the latest when the block ends, even where a library swallowed its SystemExit."""
     try:
+        stop_if_terminated()
         yield
+        stop_if_terminated()
     except BaseException as error:
+        signal.setitimer(signal.ITIMER_REAL, 0)  # stopping now: a re-check still due must not cut the clean-up short
+        _pending.clear()
+        _received.clear()
         for folder in folders:
             shutil.rmtree(folder, ignore_errors=True)
         for path in files:

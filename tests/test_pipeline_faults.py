@@ -307,6 +307,34 @@ def test_a_sigterm_during_an_import_waits_for_the_import_then_exits_cleanly(tmp_
     assert result.stdout.splitlines() == ["initialised"]
 
 
+def test_a_sigterm_whose_exit_a_library_swallowed_still_stops_the_stage_and_removes_its_outputs(tmp_path):
+    """A SIGTERM whose SystemExit a library caught (Keras's ``load_model`` and ``save_model`` wrap their
+    temporary-file steps in a bare ``except:``; CI's export_reward once ran to the end and exited 0 after one):
+    the stage's :func:`all_or_nothing` block still ends in exit 143, without a traceback or its outputs."""
+    out = tmp_path / "out.txt"
+    (tmp_path / "stage.py").write_text(
+        "import os, signal, sys, time\n"
+        "from pathlib import Path\n"
+        "from common import all_or_nothing, exit_cleanly_on_sigterm\n"
+        "exit_cleanly_on_sigterm()\n"
+        "out = Path(sys.argv[1])\n"
+        "with all_or_nothing([], [out]):\n"
+        "    out.write_text('half')\n"
+        "    try:\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "        time.sleep(5)\n"
+        "    except:\n"
+        "        pass\n"
+        "    out.write_text('whole')\n"
+        "    print('wrote', flush=True)\n"
+        "print('finished', flush=True)\n")
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(ROOT / "stages"), str(ROOT)])}
+    result = subprocess.run([sys.executable, str(tmp_path / "stage.py"), str(out)], env=env, capture_output=True,
+                            text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert result.returncode == 128 + signal.SIGTERM and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert result.stdout.splitlines() == ["wrote"] and not out.exists()
+
+
 @pytest.mark.parametrize("prefix", SIGTERM_STAGES)
 def test_sigterm_during_a_stage_leaves_none_of_its_outputs(own_repo, prefix):
     """SIGTERM as soon as the stage can take it (its handler installed, read from /proc): it stops on it (exit 143),
