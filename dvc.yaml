@@ -530,6 +530,7 @@ stages:
       - pepperlift/core/timing.py
       - pepperlift/features/encoders.py
       - pepperlift/features/pca.py
+      - pepperlift/reporting/controls.py
       - pepperlift/reporting/report.py
       - pepperlift/reward/classifier.py
       - pepperlift/reward/model.py
@@ -726,6 +727,7 @@ stages:
       - pepperlift/core/timing.py
       - pepperlift/features/encoders.py
       - pepperlift/features/pca.py
+      - pepperlift/reporting/controls.py
       - pepperlift/reporting/report.py
       - pepperlift/reward/classifier.py
       - pepperlift/reward/model.py

@@ -106,6 +106,7 @@ stages:
       - pepperlift/features/encoders.py
       - pepperlift/features/pca.py
       - pepperlift/reporting/ablation.py
+      - pepperlift/reporting/controls.py
       - pepperlift/reporting/report.py
       - pepperlift/reward/classifier.py
       - pepperlift/reward/model.py
@@ -167,6 +168,7 @@ stages:
       - pepperlift/core/sheets.py
       - pepperlift/core/stats.py
       - pepperlift/reporting/ablation.py
+      - pepperlift/reporting/controls.py
       - pepperlift/reporting/report.py
       - metrics/ablation
       - metrics/ablation_revalidation

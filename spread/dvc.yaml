@@ -156,6 +156,7 @@ stages:
       - pepperlift/core/numerics.py
       - pepperlift/core/sheets.py
       - pepperlift/core/stats.py
+      - pepperlift/reporting/controls.py
       - pepperlift/reporting/report.py
       - pepperlift/reporting/spread.py
       - metrics/spread

@@ -14,7 +14,7 @@ import time
 from common import ROOT, all_or_nothing, exit_cleanly_on_sigterm, fail, load_cell
 from pepperlift.core.artifacts import ArtifactError
 from pepperlift.rl.env import EnvSettings
-from pepperlift.rl.evaluation import cell_figures, episodes_csv, evaluate, summarize
+from pepperlift.rl.evaluation import cell_figures, episodes_csv, evaluate, paired_gt, summarize
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import atomic_write_bytes, write_json
 from pepperlift.rl.spec import grid_cell, grid_params
@@ -37,7 +37,8 @@ def main() -> None:
                             params.evaluation.min_episodes[spec.representation])
         if CLONED_FILE in manifest["files"]:  # the behaviour-cloning-only control, on the very same episodes
             cloned, _ = load_policy(ROOT / "models" / "policies" / spec.name, file=CLONED_FILE)
-            controls["bc_only"] = summarize(evaluate(cloned, env, 1, params.evaluation.seed, len(episodes)))
+            clone_episodes = evaluate(cloned, env, 1, params.evaluation.seed, len(episodes))
+            controls["bc_only"] = {**summarize(clone_episodes), "paired": paired_gt(episodes, clone_episodes)}
     except ArtifactError as error:
         fail(error)
     finally:

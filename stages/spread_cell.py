@@ -21,7 +21,7 @@ from pepperlift.config.base import ConfigError
 from pepperlift.core.host import timing_file, write_timing
 from pepperlift.core.io import write_json
 from pepperlift.rl.env import EnvSettings
-from pepperlift.rl.evaluation import cell_figures, summarize
+from pepperlift.rl.evaluation import cell_figures, paired_gt, summarize
 from pepperlift.rl.spec import spread_cell, spread_params
 from pepperlift.rl.storage import CLONED_FILE, load_policy, policy_zip, save_policy
 from pepperlift.rl.training import TIMING_KEYS, play, train_policy
@@ -54,14 +54,15 @@ def main() -> None:
             on_cloned=lambda cloned_model: cloned.update(zip=policy_zip(cloned_model)))
         save_policy(model, model_dir, spec, {"episodes.csv": log.csv()}, cloned=cloned.get("zip"))
         start = time.perf_counter()
+        test_episodes = play(model, settings, spec.representation, resource, 1, params.evaluation.seed,
+                             study.episodes)
         record = {"spread": float(args.spread), "track_cube": bool(spec.demo_aimer is not None),
-                  **cell_figures(spec, summary["timesteps"],
-                                 play(model, settings, spec.representation, resource, 1, params.evaluation.seed,
-                                      study.episodes))}
+                  **cell_figures(spec, summary["timesteps"], test_episodes)}
         if "zip" in cloned:  # the cloning-only control, on the very same test episodes
             actor, _ = load_policy(model_dir, file=CLONED_FILE)
-            record["bc_only"] = summarize(play(actor, settings, spec.representation, resource, 1,
-                                               params.evaluation.seed, record["episodes"]))
+            clone_episodes = play(actor, settings, spec.representation, resource, 1, params.evaluation.seed,
+                                  record["episodes"])
+            record["bc_only"] = {**summarize(clone_episodes), "paired": paired_gt(test_episodes, clone_episodes)}
         if study.validation_episodes:  # what a lever setting is chosen on: never the test episodes
             record["validation"] = {"seed": params.ablation.validation_seed, **summarize(
                 play(model, settings, spec.representation, resource, 1, params.ablation.validation_seed,

@@ -211,6 +211,26 @@ def test_wilson_interval_and_summary_have_exact_values():
     }
 
 
+def test_mcnemar_and_the_paired_counts_have_exact_values():
+    from pepperlift.core.stats import mcnemar_exact, paired_counts
+    from pepperlift.rl.evaluation import paired_gt
+
+    assert mcnemar_exact(0, 0) == 1.0 and mcnemar_exact(3, 3) == 1.0
+    assert mcnemar_exact(5, 0) == mcnemar_exact(0, 5) == pytest.approx(2 / 32)
+    assert mcnemar_exact(9, 1) == pytest.approx(2 * 11 / 1024)
+    assert mcnemar_exact(300, 200) == pytest.approx(8.940067e-06, rel=1e-6)  # scipy.stats.binomtest(200, 500)
+    with pytest.raises(ValueError, match="counts >= 0"):
+        mcnemar_exact(-1, 2)
+    assert paired_counts([True, True, False, False], [True, False, True, False]) == {
+        "policy_only": 1, "control_only": 1, "both": 1, "neither": 1, "mcnemar_p": 1.0}
+    with pytest.raises(ValueError, match="as many control episodes"):
+        paired_counts([True], [True, False])
+    lifted, missed = Episode(7, gt=[False, True]), Episode(8, gt=[False])
+    assert paired_gt([lifted, missed], [Episode(7, gt=[False]), Episode(8, gt=[True])])["policy_only"] == 1
+    with pytest.raises(ValueError, match="same reset seeds"):
+        paired_gt([lifted, missed], [Episode(8), Episode(7)])
+
+
 def _cell(setting, algorithm, seed, gt, disagreement=0.0, first=None):
     return {"setting": setting, "algorithm": algorithm, "seed": seed, "overrides": {}, "deviations": [],
             "first_gt_success_step": first,

@@ -259,6 +259,16 @@ def test_a_cell_trained_from_demonstrations_is_scored_beside_its_cloned_model(ow
     summary = json.loads((root / "metrics" / "eval" / f"{CELL}.json").read_text())
     assert summary["bc_only"]["episodes"] == summary["episodes"] >= 2
     assert 0 <= summary["bc_only"]["gt_success_rate"] <= 1 and "bc_only" not in summary["bc_only"]
+    _assert_paired(summary, summary["bc_only"])
+
+
+def _assert_paired(policy: dict, control: dict) -> None:
+    """The paired record of a control played on the policy's own episodes adds up to both success rates."""
+    paired, episodes = control["paired"], policy["episodes"]
+    assert sum(paired[key] for key in ("policy_only", "control_only", "both", "neither")) == episodes
+    assert paired["policy_only"] + paired["both"] == round(policy["gt_success_rate"] * episodes)
+    assert paired["control_only"] + paired["both"] == round(control["gt_success_rate"] * episodes)
+    assert 0 < paired["mcnemar_p"] <= 1
 
 
 def test_the_lever_study_trains_validates_revalidates_and_chooses_on_validation(own_repo):
@@ -316,6 +326,7 @@ def test_the_spread_study_trains_tests_scores_its_controls_and_reports_every_spr
         cell = json.loads((root / "metrics" / "spread" / f"{spread}-ddpg-rewards15-s0.json").read_text())
         assert cell["spread"] == float(spread) and cell["track_cube"] is True and cell["train_timesteps"] == 80
         assert cell["episodes"] == cell["bc_only"]["episodes"] == params["spread"]["episodes"]
+        _assert_paired(cell, cell["bc_only"])
         assert cell["validation"]["episodes"] == params["spread"]["validation_episodes"]
         assert cell["validation"]["seed"] == params["ablation"]["validation_seed"]  # never the test seeds
         assert any("teleoperator" in note for note in cell["deviations"])

@@ -6,7 +6,8 @@ import pytest
 
 import numpy as np
 
-from pepperlift.reporting.report import aggregate, best_run, film_seeds, filmstrip, table_markdown, training_curve
+from pepperlift.reporting.report import (PAPER_LABELS, aggregate, best_run, film_seeds, filmstrip, table_markdown,
+                                         training_curve)
 from pepperlift.core.stats import wilson_interval
 
 
@@ -48,8 +49,34 @@ def test_the_controls_pool_every_seeds_test_episodes_with_the_cloned_actors_on_t
     assert "of 100 / –" in table_markdown({"td3-rewards15": plain}, ["td3"], ["rewards15"])
 
 
+def test_rl_against_its_clone_is_paired_on_the_same_episodes_pooled_over_seeds_and_said_in_words():
+    from pepperlift.reporting.controls import paired_text, rl_over_cloning_text
+    from pepperlift.core.stats import paired_counts
+
+    # seed 0: RL lifts 6 episodes its clone missed, loses 1; seed 1: RL lifts 3 more, loses none
+    seed0 = paired_counts([True] * 6 + [False] + [True] * 90 + [False] * 3, [False] * 6 + [True] + [True] * 90
+                          + [False] * 3)
+    seed1 = paired_counts([True] * 3 + [True] * 97, [False] * 3 + [True] * 97)
+    assert seed0 == {"policy_only": 6, "control_only": 1, "both": 90, "neither": 3, "mcnemar_p": 0.125}
+    runs = [{**_evaluation(seed, gt, 80.0, 1.0), "bc_only": {"episodes": 100, "gt_success_rate": bc, "paired": pairs}}
+            for seed, gt, bc, pairs in ((0, 0.96, 0.91, seed0), (1, 1.0, 0.97, seed1))]
+    cell = aggregate(runs, ["td3"], ["rewards15"])["td3-rewards15"]
+    paired = cell["controls"]["bc_only"]["paired"]
+    assert paired == {"policy_only": 9, "control_only": 1, "both": 187, "neither": 3, "mcnemar_p": 0.021484}
+    assert paired_text(paired) == "+9 / −1 episodes against the clone, McNemar p = 0.0215: RL better"
+    assert paired_text({**paired, "policy_only": 1, "control_only": 9}).endswith(": RL worse than the clone")
+    assert paired_text(seed0).endswith(": no difference shown")  # 6 to 1 is not enough at 5 %
+    lines = rl_over_cloning_text({"td3-rewards15": cell}, ["td3"], ["rewards15"], PAPER_LABELS)
+    assert lines[2] == ("- TD3 × Last 15 rewards: after RL 0.980 [0.950, 0.992] of 200, cloning only 0.940 "
+                        "[0.898, 0.965] of 200; +9 / −1 episodes against the clone, McNemar p = 0.0215: RL better.")
+    plain = aggregate([_evaluation(0, 0.5, 50.0, 1.0)], ["td3"], ["rewards15"])
+    assert rl_over_cloning_text(plain, ["td3"], ["rewards15"], PAPER_LABELS) == []  # no demonstrations: nothing to compare
+    unpaired = aggregate([{**runs[0], "bc_only": {"episodes": 100, "gt_success_rate": 0.91}}], ["td3"], ["rewards15"])
+    assert "paired" not in unpaired["td3-rewards15"]["controls"]["bc_only"]  # an older record: intervals only
+
+
 def test_the_scripted_control_joins_every_cell_and_the_report_says_so():
-    from pepperlift.reporting.report import scripted_text
+    from pepperlift.reporting.controls import scripted_text
 
     scripted = {"sigma": 0.03, "clean": {"gt_success_rate": 0.99, "gt_success_ci95": [0.95, 0.998], "episodes": 100,
                                          "avg_reward": 1.0},

@@ -11,7 +11,7 @@ from PIL import Image
 
 from pepperlift.core.io import atomic_write_bytes, csv_bytes
 from pepperlift.core.sheets import SUCCESS_COLOUR, captioned_grid
-from pepperlift.core.stats import wilson_interval
+from pepperlift.reporting.controls import controls, fmt, pooled_text, rl_over_cloning_text, scripted_text
 
 #: The paper's Table 1 ("Best policy learning results", best of five runs):
 #: representation -> algorithm -> (Avg. Reward, Avg. Task Success %).
@@ -49,38 +49,6 @@ def seed_runs(records: list[dict], field: str, value: str, algorithm: str) -> li
     return runs
 
 
-def pooled(summaries: list[dict]) -> dict:
-    """GT success over every test episode of ``summaries`` (one per seed), with its 95 % Wilson interval."""
-    successes = sum(round(s["gt_success_rate"] * s["episodes"]) for s in summaries)
-    episodes = sum(s["episodes"] for s in summaries)
-    low, high = wilson_interval(successes, episodes)
-    return {"gt_success_rate": round(successes / episodes, 6), "gt_success_ci95": [round(low, 6), round(high, 6)],
-            "episodes": episodes, "seeds": len(summaries)}
-
-
-SCRIPTED = {"scripted": "clean", "scripted_noisy": "noisy"}
-
-
-def controls(runs: list[dict], scripted: dict | None = None, paper_protocol: list[dict] | None = None) -> dict:
-    """What the cell's policies lift (``full``) beside the same models right after their demonstrations, before
-    any RL step (``bc_only``, where every seed was trained from demonstrations), each pooled over the seeds' test
-    episodes (the very same episodes for both); policies of the same algorithm and representation trained with the
-    paper's protocol (``paper_protocol``: stage paper_protocol's records of this cell, pooled, where there are
-    some); and the scripted demonstrator on the first test episodes, clean (``scripted``) and with the
-    demonstrations' noise (``scripted_noisy``), where ``scripted`` (``metrics/scripted.json``) has them."""
-    out = {"full": pooled(runs)}
-    if all("bc_only" in run for run in runs):
-        out["bc_only"] = pooled([run["bc_only"] for run in runs])
-    if paper_protocol:
-        out["paper_protocol"] = {**pooled(paper_protocol), "setting": paper_protocol[0]["setting"],
-                                 "train_timesteps": sorted({r["train_timesteps"] for r in paper_protocol})}
-    for key, variant in SCRIPTED.items():
-        figures = (scripted or {}).get(variant)
-        if figures:
-            out[key] = {k: figures[k] for k in ("gt_success_rate", "gt_success_ci95", "episodes")}
-    return out
-
-
 def aggregate(evaluations: list[dict], algorithms, representations, scripted: dict | None = None,
               paper_protocol: list[dict] = ()) -> dict:
     """Per (representation, algorithm): mean/std over seeds, the best run, the controls (``scripted``: the
@@ -108,22 +76,6 @@ def aggregate(evaluations: list[dict], algorithms, representations, scripted: di
     return cells
 
 
-def _pooled_text(pooled_figures: dict | None) -> str:
-    if pooled_figures is None:
-        return "–"
-    low, high = pooled_figures["gt_success_ci95"]
-    return f"{fmt(pooled_figures['gt_success_rate'])} [{fmt(low)}, {fmt(high)}] of {pooled_figures['episodes']}"
-
-
-def fmt(value: float) -> str:
-    """A figure as the reports print it (0, small values in scientific notation, else three digits)."""
-    if value == 0:
-        return "0"
-    if abs(value) < 0.01:
-        return f"{value:.1e}"
-    return f"{value:.3f}" if abs(value) < 10 else f"{value:.2f}"
-
-
 def table_markdown(cells: dict, algorithms, representations) -> str:
     """Rows = representation; per algorithm: ours (best run, then mean ± std over seeds) beside the paper."""
     header = ["State representation"]
@@ -148,7 +100,7 @@ def table_markdown(cells: dict, algorithms, representations) -> str:
                            f"{fmt(stats['std'])}){mark}")
                 if figure in ("avg_reward", "avg_task_success_pct"):
                     row.append(fmt(paper[figure]) if figure in paper else "–")
-            row.append(" / ".join(_pooled_text(cell["controls"].get(name))
+            row.append(" / ".join(pooled_text(cell["controls"].get(name))
                                   for name in ("full", "bc_only", "paper_protocol")))
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
@@ -314,18 +266,6 @@ def reward_model_summary(manifest: dict) -> dict:
     return {"config": chosen["config"], "round": chosen.get("round", 1), "mined_frames": chosen.get("mined_frames", 0)}
 
 
-def scripted_text(scripted: dict | None) -> str:
-    """One sentence on the scripted demonstrator's control (``metrics/scripted.json``)."""
-    if not scripted or not scripted.get("clean"):
-        reason = (scripted or {}).get("reason", "no record")
-        return f"Scripted demonstrator: none for this profile ({reason})."
-    clean, noisy = scripted["clean"], scripted["noisy"]
-    return (f"Scripted demonstrator (the setting's grasp and retries, reading no observation) on the first "
-            f"{clean['episodes']} test episodes: GT {_pooled_text(clean)} clean, {_pooled_text(noisy)} with the "
-            f"demonstrations' noise sigma {scripted['sigma']:g}: a state that does no better than it adds nothing "
-            "to the script.")
-
-
 def results_markdown(params, cells: dict, filmed: dict, reward_model: dict, paper_timesteps: int,
                      scripted: dict | None = None) -> str:
     """``reports/results.md``: the table, what each figure means, the controls, the deviations, the plots."""
@@ -358,6 +298,7 @@ def results_markdown(params, cells: dict, filmed: dict, reward_model: dict, pape
         table_markdown(cells, cfg.algorithms, cfg.representations),
         scripted_text(scripted),
         "",
+        *rl_over_cloning_text(cells, cfg.algorithms, cfg.representations, PAPER_LABELS),
     ]
     if reward_model["round"] > 1:
         lines += [f"Reward model: {reward_model['config']}, second round with {reward_model['mined_frames']} mined "

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pepperlift.reporting.report import PAPER_LABELS, fmt, pooled, save_png
+from pepperlift.reporting.controls import fmt, pooled, pooled_control
+from pepperlift.reporting.report import PAPER_LABELS, save_png
 
 SCRIPTED = {"scripted_open_loop": "open_loop", "scripted_tracked": "tracked", "scripted_tracked_noisy": "tracked_noisy"}
 
@@ -37,7 +38,7 @@ def aggregate(records: list[dict], scripted: dict[str, dict]) -> dict:
         predicted = sum(round(r["predicted_success_rate"] * r["episodes"]) for r in runs) / episodes
         controls = {}
         if all("bc_only" in r for r in runs):
-            controls["bc_only"] = pooled([r["bc_only"] for r in runs])
+            controls["bc_only"] = pooled_control([r["bc_only"] for r in runs])
         for name, variant in SCRIPTED.items():
             figures = (scripted.get(spread) or {}).get(variant)
             if figures:
@@ -56,7 +57,11 @@ def _cell_text(figures: dict | None) -> str:
     if not figures:
         return "–"
     low, high = figures["gt_success_ci95"]
-    return f"{fmt(figures['gt_success_rate'])} [{fmt(low)}, {fmt(high)}] of {figures['episodes']}"
+    text = f"{fmt(figures['gt_success_rate'])} [{fmt(low)}, {fmt(high)}] of {figures['episodes']}"
+    if "paired" in figures:  # a control on the trained actors' own episodes: what they did beside it
+        paired = figures["paired"]
+        text += f"; RL +{paired['policy_only']} / −{paired['control_only']}, p = {paired['mcnemar_p']:.3g}"
+    return text
 
 
 def markdown(study: dict, settings: dict, missing: list[str]) -> str:
@@ -69,7 +74,8 @@ def markdown(study: dict, settings: dict, missing: list[str]) -> str:
              f"control of a spread); the demonstrator aims at the true cube: {settings['track_cube']}. Each cube lies "
              "up to the spread sideways of its place (`scene.cube_jitter_y`), within `scene.cube_jitter_xy` ahead. "
              "GT success (ground truth: a cube held and lifted) pooled over the seeds, [95 % Wilson interval] of "
-             "episodes. `cloned` is the same actor right after its demonstrations, before any RL step. `validation`: "
+             "episodes. `cloned` is the same actor right after its demonstrations, before any RL step; RL +n / −m: the "
+             "test episodes only the trained actor / only its clone lifted, with McNemar's exact p. `validation`: "
              "the trained actors on the validation episodes (`ablation.validation_seed + k`), what a setting is chosen "
              "on when runs of the study are compared (`dvc exp show`); the test columns are for reporting only.", ""]
     for spread in sorted(study, key=float):

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pepperlift.core.io import csv_bytes
-from pepperlift.core.stats import wilson_interval
+from pepperlift.core.stats import paired_counts, wilson_interval
 
 
 @dataclass
@@ -102,6 +102,17 @@ def summarize(episodes: list[Episode]) -> dict:
         "disagreement_rate": rates["disagreement_rate"],
         "mean_episode_length": mean([e.length for e in episodes], digits=3),
     }
+
+
+def paired_gt(episodes: list[Episode], control: list[Episode]) -> dict:
+    """GT success of a policy (``episodes``) against a control played on the very same test episodes (the same
+    reset seeds, in the same order): :func:`~pepperlift.core.stats.paired_counts` of the two, with McNemar's p.
+    Paired, it can tell two policies apart where their two Wilson intervals overlap."""
+    if [e.seed for e in episodes] != [e.seed for e in control]:
+        raise ValueError(f"paired episodes need the same reset seeds in the same order: {len(episodes)} episodes "
+                         f"from seed {episodes[0].seed if episodes else None}, {len(control)} from "
+                         f"{control[0].seed if control else None}")
+    return paired_counts([e.gt_success for e in episodes], [e.gt_success for e in control])
 
 
 def cell_figures(spec, train_timesteps: int, episodes: list[Episode]) -> dict:
