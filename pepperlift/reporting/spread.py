@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pepperlift.reporting.controls import fmt, pooled, pooled_control
+from pepperlift.reporting.controls import fmt, pooled, pooled_control, pooled_text
 from pepperlift.reporting.report import PAPER_LABELS, save_png
 
 SCRIPTED = {"scripted_open_loop": "open_loop", "scripted_tracked": "tracked", "scripted_tracked_noisy": "tracked_noisy"}
@@ -56,8 +56,7 @@ def aggregate(records: list[dict], scripted: dict[str, dict]) -> dict:
 def _cell_text(figures: dict | None) -> str:
     if not figures:
         return "–"
-    low, high = figures["gt_success_ci95"]
-    text = f"{fmt(figures['gt_success_rate'])} [{fmt(low)}, {fmt(high)}] of {figures['episodes']}"
+    text = pooled_text(figures)
     if "paired" in figures:  # a control on the trained actors' own episodes: what they did beside it
         paired = figures["paired"]
         text += f"; RL +{paired['policy_only']} / −{paired['control_only']}, p = {paired['mcnemar_p']:.3g}"
